@@ -1,0 +1,291 @@
+"""Kinematics of one soft module: three PMAs around an inextensible backbone (paper Sec. III-A).
+
+Joint space: the PMA length changes ``l = (l1, l2, l3)`` in metres, with the backbone constraint
+``l1 + l2 + l3 = 0``. Configuration space: ``q = (theta, phi)``, the orientation of the bending plane
+(rad, about the module's +Z, from +X) and the bending angle (rad) of a constant-curvature arc of length L.
+Task space: points ``p(q, xi)`` on the centre line, ``0 <= xi <= 1`` from base to tip.
+
+Everything here is vectorised over NumPy arrays (broadcasting the usual way) and branch-free at
+``phi -> 0``: the two ratios that blow up in the paper's form,
+
+    sin(a) / a        = sinc(a / pi)                  (NumPy's normalised sinc)
+    (1 - cos a) / a   = (a / 2) * sinc(a / (2 pi))**2
+
+are exact and finite at ``a = 0``. The scalar functions at the bottom (``*_scalar``) are the same
+mathematics in plain ``math`` for the control path, where NumPy's per-call overhead on four limbs
+would cost more than the arithmetic.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Final
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+PHI_MAX: Final = 2.331122370414423
+"""rad. The bending angle at which g(phi) = (1 - cos phi)/phi peaks (root of phi sin phi = 1 - cos phi).
+On [0, PHI_MAX] g is strictly increasing, so eq. (5b) has exactly one solution there."""
+
+G_MAX: Final = 0.7246113537767085
+"""g(PHI_MAX): the farthest a tip gets from the module axis, as a fraction of L."""
+
+_PMA_ANGLES: Final = np.array([0.0, 2.0 * np.pi / 3.0, 4.0 * np.pi / 3.0])
+"""rad. Angular position 2 pi (i - 1) / 3 of PMA i about the module's +Z (eq. 1)."""
+
+_SQRT3: Final = math.sqrt(3.0)
+
+
+class UnreachableError(ValueError):
+    """A limb-tip target lies outside the module's workspace (farther than L * G_MAX off its axis)."""
+
+
+# ---------------------------------------------------------------------------------------------------
+# joint <-> configuration space: eqs. (1), (2)
+
+
+def pma_lengths(theta: ArrayLike, phi: ArrayLike, radius: float) -> FloatArray:
+    """Eq. (1): PMA length changes (m), shape ``(..., 3)``, for orientation ``theta`` and bend ``phi`` (rad).
+
+    ``l_i = -r phi cos(2 pi (i - 1) / 3 - theta)``: the PMA on the inside of the bend shortens. ``l1`` is
+    computed as ``-(l2 + l3)`` so the backbone constraint ``l1 + l2 + l3 = 0`` holds to one rounding.
+    """
+    theta = np.asarray(theta, dtype=np.float64)
+    phi = np.asarray(phi, dtype=np.float64)
+    amplitude = -radius * phi
+    l2 = amplitude * np.cos(_PMA_ANGLES[1] - theta)
+    l3 = amplitude * np.cos(_PMA_ANGLES[2] - theta)
+    return np.stack(np.broadcast_arrays(-(l2 + l3), l2, l3), axis=-1)
+
+
+def project_to_backbone(lengths: ArrayLike) -> FloatArray:
+    """Remove the common-mode part of ``(..., 3)`` PMA length changes so that they sum to zero.
+
+    The backbone is inextensible, so three PMA lengths that do not sum to zero (for example after the
+    pressures were limited to the regulator range) can only realise their zero-sum projection.
+    """
+    values = np.asarray(lengths, dtype=np.float64)
+    projected: FloatArray = values - values.mean(axis=-1, keepdims=True)
+    return projected
+
+
+def configuration_from_lengths(lengths: ArrayLike, radius: float) -> tuple[FloatArray, FloatArray]:
+    """Eq. (2): ``(theta, phi)`` in rad from PMA length changes ``(..., 3)`` in m (only l2, l3 are used).
+
+    (2a) ``phi = (2 / r) sqrt((l2^2 + l3^2 + l2 l3) / 3)``;
+    (2b) ``theta = atan2(l3 - l2, sqrt(3) (l2 + l3))``, in (-pi, pi]; 0 for a straight module.
+    The quadratic form under the root is positive semi-definite, so the root is always real.
+    """
+    lengths = np.asarray(lengths, dtype=np.float64)
+    l2, l3 = lengths[..., 1], lengths[..., 2]
+    phi = (2.0 / radius) * np.sqrt(np.maximum(l2 * l2 + l3 * l3 + l2 * l3, 0.0) / 3.0)
+    theta = np.arctan2(l3 - l2, _SQRT3 * (l2 + l3))
+    return theta, phi
+
+
+def pressures_from_lengths(
+    lengths: ArrayLike, gain: float, offset: float, p_min: float, p_max: float
+) -> FloatArray:
+    """Sec. III-A: regulator pressures (bar) ``P = gain * l + offset`` limited to ``[p_min, p_max]``."""
+    return np.clip(gain * np.asarray(lengths, dtype=np.float64) + offset, p_min, p_max)
+
+
+def lengths_from_pressures(pressures: ArrayLike, gain: float, offset: float) -> FloatArray:
+    """Inverse of the pressure map (for the simulator): ``l = (P - offset) / gain`` in m."""
+    return (np.asarray(pressures, dtype=np.float64) - offset) / gain
+
+
+# ---------------------------------------------------------------------------------------------------
+# configuration -> task space: eqs. (3), (4)
+
+
+def g(phi: ArrayLike) -> FloatArray:
+    """``(1 - cos phi) / phi``, exact and finite at 0 (value 0, slope 1/2)."""
+    phi = np.asarray(phi, dtype=np.float64)
+    return 0.5 * phi * np.sinc(phi / (2.0 * np.pi)) ** 2
+
+
+def g_prime(phi: ArrayLike) -> FloatArray:
+    """Derivative of :func:`g`: ``sin(phi)/phi - (1 - cos phi)/phi^2``, in sinc form (1/2 at 0)."""
+    phi = np.asarray(phi, dtype=np.float64)
+    return np.sinc(phi / np.pi) - 0.5 * np.sinc(phi / (2.0 * np.pi)) ** 2
+
+
+def centre_line_point(theta: ArrayLike, phi: ArrayLike, xi: ArrayLike, length: float) -> FloatArray:
+    """Eq. (4): the point at fraction ``xi`` of the centre line in the module's base frame, ``(..., 3)`` m.
+
+    ``x = (L / phi) cos(theta) (1 - cos(xi phi))``, ``y = ... sin(theta) ...``, ``z = (L / phi) sin(xi phi)``,
+    written as ``L xi g(xi phi)`` and ``L xi sinc(xi phi)`` so that a straight module (phi = 0) gives
+    ``(0, 0, xi L)`` with no special case.
+    """
+    theta = np.asarray(theta, dtype=np.float64)
+    a = np.asarray(xi, dtype=np.float64) * np.asarray(phi, dtype=np.float64)
+    arc = length * np.asarray(xi, dtype=np.float64)
+    radial = arc * g(a)
+    z = arc * np.sinc(a / np.pi)
+    x, y, z = np.broadcast_arrays(radial * np.cos(theta), radial * np.sin(theta), z)
+    return np.stack([x, y, z], axis=-1)
+
+
+def transform(theta: ArrayLike, phi: ArrayLike, xi: ArrayLike, length: float) -> FloatArray:
+    """Eq. (3): the homogeneous transform ``T(q, xi)`` base -> point, shape ``(..., 4, 4)``.
+
+    ``T = R_Z(theta) P_X(L/phi) R_Y(xi phi) P_X(-L/phi) R_Z(-theta)``; its rotation is
+    ``R_Z(theta) R_Y(xi phi) R_Z(-theta)`` and its translation is eq. (4), both finite at phi = 0.
+    """
+    theta = np.asarray(theta, dtype=np.float64)
+    a = np.asarray(xi, dtype=np.float64) * np.asarray(phi, dtype=np.float64)
+    theta, a = np.broadcast_arrays(theta, a)
+    ct, st = np.cos(theta), np.sin(theta)
+    ca, sa = np.cos(a), np.sin(a)
+    v = 1.0 - ca
+    out = np.zeros((*theta.shape, 4, 4))
+    # R_Z(t) R_Y(a) R_Z(-t): rotation by a about the axis (-sin t, cos t, 0).
+    out[..., 0, 0] = 1.0 - v * ct * ct
+    out[..., 0, 1] = -v * ct * st
+    out[..., 0, 2] = sa * ct
+    out[..., 1, 0] = -v * ct * st
+    out[..., 1, 1] = 1.0 - v * st * st
+    out[..., 1, 2] = sa * st
+    out[..., 2, 0] = -sa * ct
+    out[..., 2, 1] = -sa * st
+    out[..., 2, 2] = ca
+    out[..., :3, 3] = centre_line_point(theta, phi, xi, length)
+    out[..., 3, 3] = 1.0
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------
+# task -> configuration space: eq. (5)
+#
+# Eq. (5b) asks for phi with g(phi) = s, s = sqrt(x^2 + y^2) / L. The paper solves it with an optimiser;
+# we use a fixed-cost solver: a Chebyshev interpolant of the inverse in the variable
+# u = sqrt(1 - s / G_MAX), in which phi(u) is analytic on the whole range [0, 1] (the square root absorbs
+# the fold of g at PHI_MAX), followed by a fixed number of Newton steps on g(phi) = s.
+
+_CHEB_DEGREE: Final = 12
+_NEWTON_STEPS: Final = 1
+
+
+def _phi_of_u_by_bisection(u: FloatArray) -> FloatArray:
+    """phi on [0, PHI_MAX] with sqrt(1 - g(phi)/G_MAX) = u, by vectorised bisection (set-up only)."""
+    target = G_MAX * (1.0 - u * u)
+    lo = np.zeros_like(u)
+    hi = np.full_like(u, PHI_MAX)
+    for _ in range(64):  # 2.3 / 2**64 is far below one ulp
+        mid = 0.5 * (lo + hi)
+        below = g(mid) < target
+        lo = np.where(below, mid, lo)
+        hi = np.where(below, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+def _chebyshev_coefficients(degree: int) -> FloatArray:
+    nodes = np.cos(np.pi * (np.arange(degree + 1) + 0.5) / (degree + 1))  # on [-1, 1]
+    u = 0.5 * (nodes + 1.0)  # on [0, 1]
+    return np.asarray(np.polynomial.chebyshev.chebfit(nodes, _phi_of_u_by_bisection(u), degree), dtype=np.float64)
+
+
+_CHEB: Final = _chebyshev_coefficients(_CHEB_DEGREE)
+_CHEB_TAIL_REVERSED: Final = tuple(float(c) for c in _CHEB[:0:-1])
+_CHEB_0: Final = float(_CHEB[0])
+
+
+def g_inverse(s: ArrayLike, *, saturate: bool = False) -> FloatArray:
+    """Eq. (5b): the bending angle phi in [0, PHI_MAX] (rad) with ``(1 - cos phi) / phi = s``.
+
+    Vectorised, fixed cost (a degree-12 Chebyshev evaluation, ~1e-8 rad, and one Newton step),
+    accurate to a few ulp of phi except within about 1e-4 rad of PHI_MAX, where g is flat and phi is only determined to
+    sqrt(eps) by a rounded s. ``s > G_MAX`` is unreachable: :class:`UnreachableError` unless
+    ``saturate``, which returns PHI_MAX for those entries. ``s < 0`` or NaN is always an error.
+    """
+    ratio = np.asarray(s, dtype=np.float64)
+    if np.any(~(ratio >= 0.0)):
+        raise ValueError(f"g_inverse: s must be >= 0 and not NaN, got {ratio[~(ratio >= 0.0)].ravel()[:3]}")
+    if not saturate and np.any(ratio > G_MAX):
+        raise UnreachableError(
+            f"target {float(np.max(ratio)):.6g} L off the module axis; the workspace ends at {G_MAX:.6f} L"
+        )
+    ratio = np.minimum(ratio, G_MAX)
+    u = np.sqrt(1.0 - ratio / G_MAX)
+    phi = np.asarray(np.polynomial.chebyshev.chebval(2.0 * u - 1.0, _CHEB), dtype=np.float64)
+    for _ in range(_NEWTON_STEPS):
+        # Newton on g(phi) = s; skipped where g is flat (within ~1e-3 rad of PHI_MAX), where the
+        # Chebyshev value is already as good as the data allow.
+        slope = g_prime(phi)
+        safe = slope > 1e-3
+        phi = phi - np.where(safe, (g(phi) - ratio) / np.where(safe, slope, 1.0), 0.0)
+    result: FloatArray = np.clip(phi, 0.0, PHI_MAX)
+    return result
+
+
+def tip_inverse(
+    x: ArrayLike, y: ArrayLike, length: float, *, saturate: bool = False
+) -> tuple[FloatArray, FloatArray]:
+    """Eq. (5): ``(theta, phi)`` (rad) that put the tip over ``(x, y)`` (m) in the module's base frame.
+
+    (5a) ``theta = atan2(y, x)`` (0 on the axis); (5b) phi from :func:`g_inverse`. The tip's z follows
+    from eq. (4c): a module of fixed length reaches a surface, not a volume.
+    """
+    xa = np.asarray(x, dtype=np.float64)
+    ya = np.asarray(y, dtype=np.float64)
+    theta = np.arctan2(ya, xa)
+    phi = g_inverse(np.hypot(xa, ya) / length, saturate=saturate)
+    return theta, phi
+
+
+# ---------------------------------------------------------------------------------------------------
+# scalar versions for the control path (same mathematics; see the module docstring)
+
+
+def g_scalar(phi: float) -> float:
+    """:func:`g` for one float."""
+    h = 0.5 * phi
+    if h == 0.0:
+        return 0.0
+    sinc_h = math.sin(h) / h
+    return h * sinc_h * sinc_h
+
+
+def g_inverse_scalar(s: float, *, saturate: bool = False) -> float:
+    """:func:`g_inverse` for one float: same algorithm, no NumPy overhead."""
+    if not s >= 0.0:
+        raise ValueError(f"g_inverse: s must be >= 0 and not NaN, got {s!r}")
+    if s > G_MAX:
+        if not saturate:
+            raise UnreachableError(
+                f"target {s:.6g} L off the module axis; the workspace ends at {G_MAX:.6f} L"
+            )
+        s = G_MAX
+    t = 2.0 * math.sqrt(1.0 - s / G_MAX) - 1.0
+    # Clenshaw recurrence for the Chebyshev series.
+    b1 = b2 = 0.0
+    t2 = 2.0 * t
+    for c in _CHEB_TAIL_REVERSED:
+        b1, b2 = t2 * b1 - b2 + c, b1
+    phi = t * b1 - b2 + _CHEB_0
+    for _ in range(_NEWTON_STEPS):
+        h = 0.5 * phi
+        if h == 0.0:
+            phi = 2.0 * s  # g(phi) = phi/2 + O(phi^3): exact to rounding below 1e-8
+            break
+        sin_h = math.sin(h)
+        sinc_half = sin_h / h
+        slope = math.cos(h) * sinc_half - 0.5 * sinc_half * sinc_half  # sinc(phi) - sinc(phi/2)^2 / 2
+        if slope <= 1e-3:
+            break
+        phi -= (h * sinc_half * sinc_half - s) / slope
+    return min(max(phi, 0.0), PHI_MAX)
+
+
+def pma_lengths_scalar(theta: float, phi: float, radius: float) -> tuple[float, float, float]:
+    """:func:`pma_lengths` for one module, as a tuple ``(l1, l2, l3)`` in m."""
+    amplitude = -radius * phi
+    # cos(2pi/3 - t) and cos(4pi/3 - t) from cos t, sin t: one sin/cos pair instead of two cosines.
+    c, s = math.cos(theta), math.sin(theta)
+    l2 = amplitude * (-0.5 * c + 0.5 * _SQRT3 * s)
+    l3 = amplitude * (-0.5 * c - 0.5 * _SQRT3 * s)
+    return -(l2 + l3), l2, l3

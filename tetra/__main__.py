@@ -1,0 +1,5 @@
+import sys
+
+from tetra.cli import main
+
+sys.exit(main())
