@@ -168,10 +168,17 @@ def transform(theta: ArrayLike, phi: ArrayLike, xi: ArrayLike, length: float) ->
 
 _CHEB_DEGREE: Final = 12
 _NEWTON_STEPS: Final = 1
+_NEWTON_MIN_SLOPE: Final = 1e-7
+"""Below this g'(phi) (within about 3.4e-7 rad of PHI_MAX) the Newton step is skipped: its error from
+the rounding of g, about eps / g', would exceed the interpolant's own error there."""
 
 
 def _phi_of_u_by_bisection(u: FloatArray) -> FloatArray:
-    """phi on [0, PHI_MAX] with sqrt(1 - g(phi)/G_MAX) = u, by vectorised bisection (set-up only)."""
+    """phi on [0, PHI_MAX] with sqrt(1 - g(phi)/G_MAX) = u, by vectorised bisection (set-up only).
+
+    Bisection on a rounded g determines phi only to about eps / g'(phi); at u = 0 (the fold, g' = 0)
+    that would be sqrt(eps), so the fold itself is pinned to PHI_MAX, which is known to the last bit.
+    """
     target = G_MAX * (1.0 - u * u)
     lo = np.zeros_like(u)
     hi = np.full_like(u, PHI_MAX)
@@ -180,11 +187,17 @@ def _phi_of_u_by_bisection(u: FloatArray) -> FloatArray:
         below = g(mid) < target
         lo = np.where(below, mid, lo)
         hi = np.where(below, hi, mid)
-    return 0.5 * (lo + hi)
+    return np.where(u == 0.0, PHI_MAX, 0.5 * (lo + hi))
 
 
 def _chebyshev_coefficients(degree: int) -> FloatArray:
-    nodes = np.cos(np.pi * (np.arange(degree + 1) + 0.5) / (degree + 1))  # on [-1, 1]
+    """Coefficients of the degree-``degree`` Chebyshev interpolant of phi(u) on u in [0, 1].
+
+    Chebyshev-Lobatto nodes (the extrema, which include both ends) make the interpolant exact at
+    u = 0 (phi = PHI_MAX) and u = 1 (phi = 0). The end at the fold matters: there g' -> 0, Newton
+    cannot improve the value, and the interpolant alone has to be right.
+    """
+    nodes = np.cos(np.pi * np.arange(degree + 1) / degree)  # on [-1, 1], both ends included
     u = 0.5 * (nodes + 1.0)  # on [0, 1]
     return np.asarray(np.polynomial.chebyshev.chebfit(nodes, _phi_of_u_by_bisection(u), degree), dtype=np.float64)
 
@@ -197,10 +210,18 @@ _CHEB_0: Final = float(_CHEB[0])
 def g_inverse(s: ArrayLike, *, saturate: bool = False) -> FloatArray:
     """Eq. (5b): the bending angle phi in [0, PHI_MAX] (rad) with ``(1 - cos phi) / phi = s``.
 
-    Vectorised, fixed cost (a degree-12 Chebyshev evaluation, ~1e-8 rad, and one Newton step),
-    accurate to a few ulp of phi except within about 1e-4 rad of PHI_MAX, where g is flat and phi is only determined to
-    sqrt(eps) by a rounded s. ``s > G_MAX`` is unreachable: :class:`UnreachableError` unless
-    ``saturate``, which returns PHI_MAX for those entries. ``s < 0`` or NaN is always an error.
+    Vectorised, fixed cost: a degree-12 Chebyshev interpolant of phi(u), u = sqrt(1 - s / G_MAX)
+    (about 3e-9 rad on its own, exact at both ends), then one Newton step on g(phi) = s.
+
+    Accuracy (tests/test_module_kinematics.py, against a 50-digit oracle): within a small multiple of
+    the conditioning limit ``eps * s / g'(phi)`` everywhere, i.e. a few ulp for phi up to about 2,
+    better than 1e-12 rad for phi <= PHI_MAX - 1e-3 (g' >= 3e-4, a tip more than about 40 nm inside
+    the rim for L = 0.24 m), and no better than about 1e-9 rad in the last 1e-6 rad before PHI_MAX.
+    That loss is the problem's, not the solver's: g' -> 0 at the fold, so one rounding of s moves the
+    exact solution by ulp(s) / g'(phi).
+
+    ``s > G_MAX`` is unreachable: :class:`UnreachableError` unless ``saturate``, which returns PHI_MAX
+    for those entries. ``s < 0`` or NaN is always a ``ValueError``.
     """
     ratio = np.asarray(s, dtype=np.float64)
     if np.any(~(ratio >= 0.0)):
@@ -213,10 +234,10 @@ def g_inverse(s: ArrayLike, *, saturate: bool = False) -> FloatArray:
     u = np.sqrt(1.0 - ratio / G_MAX)
     phi = np.asarray(np.polynomial.chebyshev.chebval(2.0 * u - 1.0, _CHEB), dtype=np.float64)
     for _ in range(_NEWTON_STEPS):
-        # Newton on g(phi) = s; skipped where g is flat (within ~1e-3 rad of PHI_MAX), where the
-        # Chebyshev value is already as good as the data allow.
+        # Newton on g(phi) = s; skipped where g is flat (within ~3e-7 rad of PHI_MAX), where the
+        # interpolant (exact at the fold) is already as good as the data allow.
         slope = g_prime(phi)
-        safe = slope > 1e-3
+        safe = slope > _NEWTON_MIN_SLOPE
         phi = phi - np.where(safe, (g(phi) - ratio) / np.where(safe, slope, 1.0), 0.0)
     result: FloatArray = np.clip(phi, 0.0, PHI_MAX)
     return result
@@ -275,7 +296,7 @@ def g_inverse_scalar(s: float, *, saturate: bool = False) -> float:
         sin_h = math.sin(h)
         sinc_half = sin_h / h
         slope = math.cos(h) * sinc_half - 0.5 * sinc_half * sinc_half  # sinc(phi) - sinc(phi/2)^2 / 2
-        if slope <= 1e-3:
+        if slope <= _NEWTON_MIN_SLOPE:
             break
         phi -= (h * sinc_half * sinc_half - s) / slope
     return min(max(phi, 0.0), PHI_MAX)
