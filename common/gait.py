@@ -1,0 +1,473 @@
+"""The gait core: stick and manoeuvre commands to the 12 PMA pressures (paper Sec. IV, V-B, V-E, V-F).
+
+Pure: ``GaitCore.step(state, command, dt) -> (state, output)`` reads no clock and does no I/O; the
+caller passes the elapsed time. The same state, command and dt always give the same output.
+
+Pipeline of one tick
+--------------------
+1. Phase: ``phase += dt / period`` (mod 1), always running, so a gait never restarts from a jump.
+2. Decision: the gait-joystick map (:func:`common.joystick.decide`) or an operator manoeuvre gives the
+   active :class:`GaitMode` and target radii for role Limbs 2, 3, 4.
+3. Smoothing, so that no command makes a pressure jump:
+   - every radius slews towards its target at ``gait.rho_rate`` (m/s);
+   - every mode has a weight; the active mode's weight rises at ``1 / gait.blend_time`` per second and
+     the others shrink in proportion, so the limb-tip targets cross-fade between gaits (even when the
+     mode changes again mid-fade);
+   - the CoG shift of Limb1 (Sec. IV-D) slews at ``1 / gait.blend_time`` per second.
+4. Tip targets per role limb, eq. (9) in the form used here (see below), blended by the mode weights.
+5. Remapping (Sec. V-E): role k is played by physical limb ``roles[k]``; its target angle becomes
+   ``theta - twist[k]`` (:mod:`common.remap`). A change of orientation first brings the gait to rest
+   (all limbs straight, where every role assignment gives the same pressures), then switches.
+6. Eq. (5): ``theta = atan2(y, x)``, ``phi = g^-1(r / L)`` (fixed-cost scalar solver, cached per limb
+   while its radius does not change); eq. (1): PMA length changes; pressure map
+   ``P = gain l + offset`` clipped to ``[p_min, p_max]``, with every clipped PMA reported.
+
+The limb-tip circle (eq. 9)
+---------------------------
+In each ground limb's base frame of eq. (6) +X points mostly down (world z of X_j is -0.943 for the robot
+as built), so the tip is lowest (the stance) at ``theta = 0``. We write the circle as
+
+    theta_j(t) = s_j 2 pi t / tau + b_j,    x_j = rho_j cos(theta_j),    y_j = rho_j sin(theta_j)
+
+with the rotation sense ``s_j = +1`` anti-clockwise about +Z of {O_j}. The printed eq. (9),
+``x = -rho cos(2 pi t / tau + beta)``, ``y = rho sin(...)``, is ``theta = pi - 2 pi t / tau - beta``:
+clockwise for every limb, which contradicts Sec. IV-B (erratum E2), and a phase shift cannot turn Limb4
+into Limb3's mirror image (erratum E3). The senses and phases live in :class:`common.config.GaitConfig`;
+the defaults give the motion the text describes:
+
+=============  ======================================  ==========================================
+mode           limbs                                   theta (role frame)
+=============  ======================================  ==========================================
+forward        Limb3, Limb4 (rho3, rho4)               s3 w t + b3,  s4 w t + b4  (s3=+1, s4=-1)
+backward       Limb3, Limb4                            -s3 w t + b3, -s4 w t + b4
+turn_left      Limb2, Limb3, Limb4 (rho = v)           turn_sense w t  (Sec. IV-C: clockwise)
+turn_right     Limb2, Limb3, Limb4                     -turn_sense w t
+correct_right  Limb3 (gait.correction_rho)             -w t  (Sec. V-F: counter-clockwise about -Z)
+correct_left   Limb4 (gait.correction_rho)             +w t  (the mirror image on Limb4)
+lift           Limb2 (gait.correction_rho)             0     (bent towards its stance point, held)
+rest           none                                    limbs straight
+=============  ======================================  ==========================================
+
+Limb1 (the body limb) carries the CoG shift: its tip moves towards the direction of travel (+X for
+forward, -X for backward, in {O_R}) by ``cog_shift * gait.cog_shift_reach``.
+
+Everything on the control path is plain ``math`` on floats: for 4 limbs NumPy's per-call overhead costs
+more than the arithmetic (bench/bench_gait_tick.py measures the tick).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Final, Literal, NamedTuple, get_args
+
+from common.config import RobotConfig
+from common.joystick import GaitMode, StickDecision, decide
+from common.kinematics.module import g_inverse_scalar
+from common.remap import ORIENTATIONS
+
+__all__ = [
+    "MODES",
+    "CogShift",
+    "GaitCommand",
+    "GaitCore",
+    "GaitMode",
+    "GaitOutput",
+    "GaitState",
+    "Manoeuvre",
+    "rest_pressures",
+    "tip_circle",
+    "tip_circle_as_printed",
+]
+
+CogShift = Literal["auto", "on", "off"]
+"""Sec. IV-D: ``auto`` shifts the CoG when the crawl is fast, ``on`` whenever crawling, ``off`` never."""
+Manoeuvre = Literal["correct_left", "correct_right", "lift"]
+"""Sec. V-F orientation-correction manoeuvres (see :class:`GaitMode`)."""
+
+_COG_CHOICES: Final = get_args(CogShift)
+_MANOEUVRE_CHOICES: Final = get_args(Manoeuvre)
+
+MODES: Final = tuple(GaitMode)
+"""Every mode, in the order of ``GaitState.weights``."""
+_MODE_INDEX: Final = {mode: i for i, mode in enumerate(MODES)}
+_REST: Final = _MODE_INDEX[GaitMode.REST]
+
+_TWO_PI: Final = 2.0 * math.pi
+_HALF_SQRT3: Final = 0.5 * math.sqrt(3.0)
+_ROLE_LIMBS: Final = 4
+
+
+def tip_circle(rho: float, phase: float, sense: int, offset: float) -> tuple[float, float]:
+    """Eq. (9) in this project's form: the tip target ``(x, y)`` (m) in a limb's base frame.
+
+    ``theta = sense * 2 pi phase + offset``; ``phase`` is ``t / tau`` (cycles), ``sense`` +1 turns
+    anti-clockwise about the limb's +Z, ``offset`` is the phase shift beta (rad). Stance at theta = 0.
+    """
+    theta = sense * _TWO_PI * phase + offset
+    return rho * math.cos(theta), rho * math.sin(theta)
+
+
+def tip_circle_as_printed(rho: float, phase: float, beta: float) -> tuple[float, float]:
+    """Eq. (9a, 9b) exactly as printed: ``(-rho cos(2 pi t/tau + beta), rho sin(2 pi t/tau + beta))`` (m).
+
+    Kept only so that errata E2 and E3 can be demonstrated by tests. It equals
+    ``tip_circle(rho, phase, -1, pi - beta)``: clockwise for every limb and every beta.
+    """
+    angle = _TWO_PI * phase + beta
+    return -rho * math.cos(angle), rho * math.sin(angle)
+
+
+def rest_pressures(config: RobotConfig) -> tuple[float, ...]:
+    """The 12 pressures (bar) of the robot at rest: every limb straight, every PMA at ``pressure.offset``."""
+    return (config.pressure.offset,) * (3 * _ROLE_LIMBS)
+
+
+@dataclass(frozen=True, slots=True)
+class GaitCommand:
+    """What the operator asks of the gait core on this tick. Validated on construction.
+
+    Stick values outside ``[-joystick.sigma_max, joystick.sigma_max]`` are accepted here and clamped by
+    the core (the limit is configuration); non-finite ones, unknown choices and orientation indices
+    outside 0..11 raise ``ValueError``.
+    """
+
+    sigma_x: float = 0.0
+    """Stick X (right +), nominally in [-0.12, 0.12] (Sec. V-B)."""
+    sigma_y: float = 0.0
+    """Stick Y (forward +), nominally in [-0.12, 0.12] (Sec. V-B)."""
+    cog_shift: CogShift = "auto"
+    """Sec. IV-D CoG shift policy."""
+    manoeuvre: Manoeuvre | None = None
+    """Sec. V-F manoeuvre; when set it replaces the stick's gait."""
+    orientation: int = 0
+    """Index into :data:`common.remap.ORIENTATIONS`: which physical limb plays which role (Sec. V-E)."""
+
+    def __post_init__(self) -> None:
+        for name in ("sigma_x", "sigma_y"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+                raise ValueError(f"GaitCommand.{name} = {value!r}: expected a finite number")
+        if self.cog_shift not in _COG_CHOICES:
+            raise ValueError(f"GaitCommand.cog_shift = {self.cog_shift!r}: allowed values are {_COG_CHOICES}")
+        if self.manoeuvre is not None and self.manoeuvre not in _MANOEUVRE_CHOICES:
+            raise ValueError(
+                f"GaitCommand.manoeuvre = {self.manoeuvre!r}: allowed values are None and {_MANOEUVRE_CHOICES}"
+            )
+        o = self.orientation
+        if isinstance(o, bool) or not isinstance(o, int) or not 0 <= o < len(ORIENTATIONS):
+            raise ValueError(f"GaitCommand.orientation = {o!r}: expected an integer 0..{len(ORIENTATIONS) - 1}")
+
+
+class GaitState(NamedTuple):
+    """Everything the core carries from one tick to the next (immutable)."""
+
+    phase: float
+    """Gait phase t / tau in [0, 1)."""
+    mode: GaitMode
+    """The mode decided on the last tick."""
+    weights: tuple[float, ...]
+    """Blend weight of every mode, in the order of :data:`MODES`; they sum to 1."""
+    radii: tuple[float, float, float]
+    """m. Slewed tip-circle radii of role Limbs 2, 3, 4."""
+    cog: float
+    """Signed CoG shift in [-1, 1]: +1 is Limb1 fully bent towards +X of the role frame."""
+    orientation: int
+    """The orientation (index into ORIENTATIONS) the pressures are mapped with."""
+
+
+class GaitOutput(NamedTuple):
+    """What one tick of the core commands and what it decided."""
+
+    pressures: tuple[float, ...]
+    """bar. 12 pressures, physical-limb order [L1P1, L1P2, L1P3, L2P1, ..., L4P3], within [p_min, p_max]."""
+    saturated: tuple[bool, ...]
+    """Per pressure, in the same order: True where ``gain l + offset`` fell outside [p_min, p_max] and
+    was clipped (the limb then bends less than the gait asked for)."""
+    mode: GaitMode
+    """The active mode."""
+    rho3: float
+    """m. Current (slewed) tip-circle radius of role Limb3."""
+    rho4: float
+    """m. Current (slewed) tip-circle radius of role Limb4."""
+    phase: float
+    """Gait phase t / tau in [0, 1)."""
+    cog_shift: float
+    """How far the CoG shift is faded in, 0..1."""
+    roles: tuple[int, int, int, int]
+    """Physical limb (1..4) playing roles 1..4 (as applied on this tick)."""
+    theta: tuple[float, ...]
+    """rad. Eq. (5a) orientation angle of each physical limb, in (-pi, pi]."""
+    phi: tuple[float, ...]
+    """rad. Eq. (5b) bending angle of each physical limb."""
+    blend: float
+    """Weight of the active mode, 0..1 (1 once a mode change has finished fading in)."""
+
+    @property
+    def any_saturated(self) -> bool:
+        """True if any pressure was clipped to the regulator range."""
+        return any(self.saturated)
+
+
+# A mode's path for one role limb: (sense, offset) with theta = sense * 2 pi phase + offset, or None
+# when the mode leaves that limb straight.
+_Path = tuple[float, float] | None
+
+
+class GaitCore:
+    """The gait generator of Sec. IV for one robot configuration. See the module docstring.
+
+    ``phi_solver`` replaces the eq. (5b) solver ``s -> phi`` (``s = r / L``); the benchmark passes an
+    optimiser-based one for its baseline. With a custom solver the per-limb cache is off, so the
+    solver runs on every limb of every tick.
+    """
+
+    def __init__(self, config: RobotConfig, *, phi_solver: Callable[[float], float] | None = None) -> None:
+        self.config = config
+        gait = config.gait
+        self._inv_period = 1.0 / gait.period
+        self._rho_rate = gait.rho_rate
+        self._rho_max = gait.rho_max
+        self._blend_rate = math.inf if gait.blend_time == 0.0 else 1.0 / gait.blend_time
+        self._inv_length = 1.0 / config.module.length
+        self._radius = config.module.radius
+        self._gain = config.pressure.gain
+        self._offset = config.pressure.offset
+        self._p_min = config.pressure.p_min
+        self._p_max = config.pressure.p_max
+        self._cog_threshold = gait.cog_shift_threshold
+        self._cog_ramp = gait.cog_shift_ramp
+        self._cog_reach = gait.cog_shift_reach
+        self._correction_rho = min(gait.correction_rho, gait.rho_max)
+        if phi_solver is None:
+            self._phi_solver: Callable[[float], float] = _saturating_g_inverse
+            self._use_cache = True
+        else:
+            self._phi_solver = phi_solver
+            self._use_cache = False
+        # Per physical limb: the last (s, phi) solved; exact-equality memo of a pure function.
+        self._phi_cache: list[list[float]] = [[-1.0, 0.0] for _ in range(_ROLE_LIMBS)]
+
+        s3, s4, ts = float(gait.limb3_sense), float(gait.limb4_sense), float(gait.turn_sense)
+        b3, b4 = gait.limb3_phase, gait.limb4_phase
+        paths: dict[GaitMode, tuple[_Path, _Path, _Path]] = {
+            GaitMode.REST: (None, None, None),
+            GaitMode.FORWARD: (None, (s3, b3), (s4, b4)),
+            GaitMode.BACKWARD: (None, (-s3, b3), (-s4, b4)),
+            GaitMode.TURN_LEFT: ((ts, 0.0), (ts, 0.0), (ts, 0.0)),
+            GaitMode.TURN_RIGHT: ((-ts, 0.0), (-ts, 0.0), (-ts, 0.0)),
+            # Sec. V-F: "Limb3 rotates in a counterclockwise direction (about -Z)", i.e. clockwise about +Z.
+            GaitMode.CORRECT_RIGHT: (None, (-1.0, 0.0), None),
+            GaitMode.CORRECT_LEFT: (None, None, (1.0, 0.0)),
+            GaitMode.LIFT: ((0.0, 0.0), None, None),
+        }
+        self._paths: tuple[tuple[_Path, _Path, _Path], ...] = tuple(paths[mode] for mode in MODES)
+        c = self._correction_rho
+        self._manoeuvre_targets: dict[str, StickDecision] = {
+            "correct_right": StickDecision(GaitMode.CORRECT_RIGHT, 0.0, c, 0.0),
+            "correct_left": StickDecision(GaitMode.CORRECT_LEFT, 0.0, 0.0, c),
+            "lift": StickDecision(GaitMode.LIFT, c, 0.0, 0.0),
+        }
+        self._rest_decision = StickDecision(GaitMode.REST, 0.0, 0.0, 0.0)
+        # Per orientation: physical limb index (0..3) of every role, and cos/sin of every role's twist.
+        self._orientations: tuple[tuple[tuple[int, ...], tuple[float, ...], tuple[float, ...], tuple[float, ...]], ...]
+        self._orientations = tuple(
+            (
+                tuple(limb - 1 for limb in o.roles),
+                tuple(o.twists),
+                tuple(math.cos(t) for t in o.twists),
+                tuple(math.sin(t) for t in o.twists),
+            )
+            for o in ORIENTATIONS
+        )
+        self._roles = tuple(o.roles for o in ORIENTATIONS)
+
+    # -----------------------------------------------------------------------------------------------
+
+    def initial_state(self, orientation: int = 0, phase: float = 0.0) -> GaitState:
+        """The robot at rest, at ``phase`` (cycles, [0, 1)), mapped with ``orientation``."""
+        if not 0 <= orientation < len(ORIENTATIONS):
+            raise ValueError(f"orientation = {orientation!r}: expected 0..{len(ORIENTATIONS) - 1}")
+        if not (math.isfinite(phase) and 0.0 <= phase < 1.0):
+            raise ValueError(f"phase = {phase!r}: expected a value in [0, 1)")
+        weights = tuple(1.0 if i == _REST else 0.0 for i in range(len(MODES)))
+        return GaitState(phase, GaitMode.REST, weights, (0.0, 0.0, 0.0), 0.0, orientation)
+
+    def step(self, state: GaitState, command: GaitCommand, dt: float) -> tuple[GaitState, GaitOutput]:
+        """Advance the gait by ``dt`` seconds under ``command``; return the new state and the output.
+
+        Raises ``ValueError`` for a negative or non-finite ``dt`` or a stick value that is not finite.
+        """
+        if not (dt >= 0.0 and dt < math.inf):
+            raise ValueError(f"dt = {dt!r} s: expected a finite value >= 0")
+        phase = (state.phase + dt * self._inv_period) % 1.0
+        if phase >= 1.0:  # (x % 1.0) rounds to 1.0 for tiny negative x
+            phase = 0.0
+
+        # 2. decision
+        orientation = state.orientation
+        switching = command.orientation != orientation
+        if switching:
+            decision = self._rest_decision
+        elif command.manoeuvre is not None:
+            decision = self._manoeuvre_targets[command.manoeuvre]
+        else:
+            decision = decide(command.sigma_x, command.sigma_y, self.config.joystick, self._rho_max)
+        mode = decision.mode
+
+        # 3. radii slew at rho_rate
+        max_step = self._rho_rate * dt
+        r2, r3, r4 = state.radii
+        r2 = _slew(r2, decision.rho2, max_step)
+        r3 = _slew(r3, decision.rho3, max_step)
+        r4 = _slew(r4, decision.rho4, max_step)
+
+        # 3. mode weights: the active one rises, the others shrink in proportion
+        active = _MODE_INDEX[mode]
+        weights = state.weights
+        w_old = weights[active]
+        if w_old < 1.0:
+            w_new = min(1.0, w_old + dt * self._blend_rate) if dt > 0.0 else w_old
+            if w_new >= 1.0:
+                weights = tuple(1.0 if i == active else 0.0 for i in range(len(MODES)))
+            else:
+                scale = (1.0 - w_new) / (1.0 - w_old)
+                weights = tuple(w_new if i == active else w * scale for i, w in enumerate(weights))
+
+        # 3. CoG shift (Sec. IV-D), signed towards the direction of travel
+        if mode is GaitMode.FORWARD or mode is GaitMode.BACKWARD:
+            if command.cog_shift == "auto":
+                level = (max(r3, r4) - self._cog_threshold) / self._cog_ramp
+                level = 0.0 if level < 0.0 else (1.0 if level > 1.0 else level)
+            else:
+                level = 1.0 if command.cog_shift == "on" else 0.0
+            cog_target = level if mode is GaitMode.FORWARD else -level
+        else:
+            cog_target = 0.0
+        cog = _slew(state.cog, cog_target, dt * self._blend_rate if dt > 0.0 else 0.0)
+
+        # 5. an orientation change takes effect once the robot is at rest (all limbs straight)
+        if switching and weights[_REST] == 1.0 and r2 == 0.0 and r3 == 0.0 and r4 == 0.0 and cog == 0.0:
+            orientation = command.orientation
+
+        new_state = GaitState(phase, mode, weights, (r2, r3, r4), cog, orientation)
+        return new_state, self._output(new_state)
+
+    # -----------------------------------------------------------------------------------------------
+
+    def _output(self, state: GaitState) -> GaitOutput:
+        """Steps 4-6 of the tick: tip targets, remapping, eqs. (5) and (1), the pressure map."""
+        limbs, twists, twist_cos, twist_sin = self._orientations[state.orientation]
+        angle = _TWO_PI * state.phase
+        weights = state.weights
+        radii = state.radii
+        pressures = [0.0] * 12
+        saturated = [False] * 12
+        thetas = [0.0] * 4
+        phis = [0.0] * 4
+        for role in range(_ROLE_LIMBS):
+            # 4. role-frame target as polar (r, theta) when one path contributes, else blended (x, y)
+            r = 0.0
+            theta = 0.0
+            blended = False
+            x = y = 0.0
+            if role == 0:
+                if state.cog != 0.0:
+                    r = abs(state.cog) * self._cog_reach
+                    theta = 0.0 if state.cog > 0.0 else math.pi
+            else:
+                rho = radii[role - 1]
+                if rho > 0.0:
+                    count = 0
+                    for m, w in enumerate(weights):
+                        if w == 0.0:
+                            continue
+                        path = self._paths[m][role - 1]
+                        if path is None:
+                            continue
+                        t = path[0] * angle + path[1]
+                        if count == 0 and w == 1.0:
+                            r, theta = rho, t
+                        else:
+                            x += w * rho * math.cos(t)
+                            y += w * rho * math.sin(t)
+                            blended = True
+                        count += 1
+            j = limbs[role]
+            # 5. remap to the physical limb, 6. eq. (5)
+            if blended:
+                c_tw, s_tw = twist_cos[role], twist_sin[role]
+                xp = c_tw * x + s_tw * y  # rotate by -twist
+                yp = c_tw * y - s_tw * x
+                r = math.hypot(xp, yp)
+                if r > 0.0:
+                    cos_t, sin_t = xp / r, yp / r
+                    theta_out = math.atan2(yp, xp)
+                else:
+                    cos_t, sin_t, theta_out = 1.0, 0.0, 0.0
+            elif r > 0.0:
+                theta_phys = theta - twists[role]
+                cos_t, sin_t = math.cos(theta_phys), math.sin(theta_phys)
+                theta_out = math.atan2(sin_t, cos_t)
+            else:
+                cos_t, sin_t, theta_out = 1.0, 0.0, 0.0
+            if r > 0.0:
+                s = r * self._inv_length
+                if self._use_cache:
+                    memo = self._phi_cache[j]
+                    if memo[0] == s:
+                        phi = memo[1]
+                    else:
+                        phi = self._phi_solver(s)
+                        memo[0] = s
+                        memo[1] = phi
+                else:
+                    phi = self._phi_solver(s)
+            else:
+                phi = 0.0
+            thetas[j] = theta_out
+            phis[j] = phi
+            # eq. (1): l_i = -r phi cos(2 pi (i-1)/3 - theta), expanded in cos(theta), sin(theta)
+            amplitude = -self._radius * phi
+            l2 = amplitude * (-0.5 * cos_t + _HALF_SQRT3 * sin_t)
+            l3 = amplitude * (-0.5 * cos_t - _HALF_SQRT3 * sin_t)
+            base = 3 * j
+            for i, length in enumerate((-(l2 + l3), l2, l3)):
+                p = self._gain * length + self._offset
+                if p < self._p_min:
+                    p = self._p_min
+                    saturated[base + i] = True
+                elif p > self._p_max:
+                    p = self._p_max
+                    saturated[base + i] = True
+                pressures[base + i] = p
+        return GaitOutput(
+            pressures=tuple(pressures),
+            saturated=tuple(saturated),
+            mode=state.mode,
+            rho3=radii[1],
+            rho4=radii[2],
+            phase=state.phase,
+            cog_shift=abs(state.cog),
+            roles=self._roles[state.orientation],
+            theta=tuple(thetas),
+            phi=tuple(phis),
+            blend=weights[_MODE_INDEX[state.mode]],
+        )
+
+
+def _slew(value: float, target: float, max_step: float) -> float:
+    """Move ``value`` towards ``target`` by at most ``max_step`` (reaching it exactly)."""
+    delta = target - value
+    if delta > max_step:
+        return value + max_step
+    if delta < -max_step:
+        return value - max_step
+    return target
+
+
+def _saturating_g_inverse(s: float) -> float:
+    """Eq. (5b) on the control path: never raises for a target past the rim (the config bounds rho_max
+    to the workspace, but Limb1's CoG reach is only bounded by its own range check)."""
+    return g_inverse_scalar(s, saturate=True)
