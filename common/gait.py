@@ -198,7 +198,7 @@ class GaitOutput(NamedTuple):
     roles: tuple[int, int, int, int]
     """Physical limb (1..4) playing roles 1..4 (as applied on this tick)."""
     theta: tuple[float, ...]
-    """rad. Eq. (5a) orientation angle of each physical limb, in (-pi, pi]."""
+    """rad. Eq. (5a) orientation angle of each physical limb, in [-pi, pi] (0 for a straight limb)."""
     phi: tuple[float, ...]
     """rad. Eq. (5b) bending angle of each physical limb."""
     blend: float
@@ -362,98 +362,111 @@ class GaitCore:
         angle = _TWO_PI * state.phase
         weights = state.weights
         radii = state.radii
+        paths = self._paths
+        # The modes that contribute on this tick: one outside a cross-fade.
+        active = _MODE_INDEX[state.mode]
+        if weights[active] == 1.0:
+            contributing: list[tuple[float, tuple[_Path, _Path, _Path]]] = [(1.0, paths[active])]
+        else:
+            contributing = [(w, paths[m]) for m, w in enumerate(weights) if w > 0.0]
+        radius, gain, offset = self._radius, self._gain, self._offset
+        p_min, p_max = self._p_min, self._p_max
+        inv_length, solver, use_cache, cache = self._inv_length, self._phi_solver, self._use_cache, self._phi_cache
         pressures = [0.0] * 12
         saturated = [False] * 12
         thetas = [0.0] * 4
         phis = [0.0] * 4
+        cog = state.cog
+        blended = len(contributing) > 1
         for role in range(_ROLE_LIMBS):
-            # 4. role-frame target as polar (r, theta) when one path contributes, else blended (x, y)
-            r = 0.0
-            theta = 0.0
-            blended = False
-            x = y = 0.0
+            # 4. the role-frame target: polar (r, theta) outside a cross-fade, blended (x, y) within one
+            r = theta = x = y = 0.0
             if role == 0:
-                if state.cog != 0.0:
-                    r = abs(state.cog) * self._cog_reach
-                    theta = 0.0 if state.cog > 0.0 else math.pi
+                if cog != 0.0:
+                    r = abs(cog) * self._cog_reach
+                    theta = 0.0 if cog > 0.0 else math.pi
             else:
                 rho = radii[role - 1]
                 if rho > 0.0:
-                    count = 0
-                    for m, w in enumerate(weights):
-                        if w == 0.0:
-                            continue
-                        path = self._paths[m][role - 1]
-                        if path is None:
-                            continue
-                        t = path[0] * angle + path[1]
-                        if count == 0 and w == 1.0:
-                            r, theta = rho, t
-                        else:
-                            x += w * rho * math.cos(t)
-                            y += w * rho * math.sin(t)
-                            blended = True
-                        count += 1
+                    if blended:
+                        for w, mode_paths in contributing:
+                            path = mode_paths[role - 1]
+                            if path is not None:  # a mode that holds this limb straight adds 0
+                                t = path[0] * angle + path[1]
+                                x += w * rho * math.cos(t)
+                                y += w * rho * math.sin(t)
+                    else:
+                        path = contributing[0][1][role - 1]
+                        if path is not None:
+                            r, theta = rho, path[0] * angle + path[1]
             j = limbs[role]
-            # 5. remap to the physical limb, 6. eq. (5)
-            if blended:
+            # 5. remap to the physical limb (theta - twist); 6. eq. (5a)
+            if blended and role > 0:
                 c_tw, s_tw = twist_cos[role], twist_sin[role]
-                xp = c_tw * x + s_tw * y  # rotate by -twist
+                xp = c_tw * x + s_tw * y  # (x, y) rotated by -twist
                 yp = c_tw * y - s_tw * x
                 r = math.hypot(xp, yp)
                 if r > 0.0:
                     cos_t, sin_t = xp / r, yp / r
-                    theta_out = math.atan2(yp, xp)
+                    thetas[j] = math.atan2(yp, xp)
                 else:
-                    cos_t, sin_t, theta_out = 1.0, 0.0, 0.0
+                    cos_t, sin_t = 1.0, 0.0
             elif r > 0.0:
                 theta_phys = theta - twists[role]
                 cos_t, sin_t = math.cos(theta_phys), math.sin(theta_phys)
-                theta_out = math.atan2(sin_t, cos_t)
+                thetas[j] = math.atan2(sin_t, cos_t)
             else:
-                cos_t, sin_t, theta_out = 1.0, 0.0, 0.0
+                cos_t, sin_t = 1.0, 0.0
+            # eq. (5b), memoised per limb: in a steady gait the radius does not change between ticks
             if r > 0.0:
-                s = r * self._inv_length
-                if self._use_cache:
-                    memo = self._phi_cache[j]
+                s = r * inv_length
+                if use_cache:
+                    memo = cache[j]
                     if memo[0] == s:
                         phi = memo[1]
                     else:
-                        phi = self._phi_solver(s)
+                        phi = solver(s)
                         memo[0] = s
                         memo[1] = phi
                 else:
-                    phi = self._phi_solver(s)
+                    phi = solver(s)
+                phis[j] = phi
             else:
                 phi = 0.0
-            thetas[j] = theta_out
-            phis[j] = phi
-            # eq. (1): l_i = -r phi cos(2 pi (i-1)/3 - theta), expanded in cos(theta), sin(theta)
-            amplitude = -self._radius * phi
+            # eq. (1): l_i = -r phi cos(2 pi (i-1)/3 - theta), expanded in cos(theta), sin(theta);
+            # l1 = -(l2 + l3) keeps the backbone constraint to one rounding
+            amplitude = -radius * phi
             l2 = amplitude * (-0.5 * cos_t + _HALF_SQRT3 * sin_t)
             l3 = amplitude * (-0.5 * cos_t - _HALF_SQRT3 * sin_t)
             base = 3 * j
-            for i, length in enumerate((-(l2 + l3), l2, l3)):
-                p = self._gain * length + self._offset
-                if p < self._p_min:
-                    p = self._p_min
-                    saturated[base + i] = True
-                elif p > self._p_max:
-                    p = self._p_max
-                    saturated[base + i] = True
-                pressures[base + i] = p
+            p1 = gain * -(l2 + l3) + offset
+            p2 = gain * l2 + offset
+            p3 = gain * l3 + offset
+            # Sec. III-A: limited to the regulator range; every clipped PMA is reported
+            if p1 < p_min or p1 > p_max:
+                p1 = p_min if p1 < p_min else p_max
+                saturated[base] = True
+            if p2 < p_min or p2 > p_max:
+                p2 = p_min if p2 < p_min else p_max
+                saturated[base + 1] = True
+            if p3 < p_min or p3 > p_max:
+                p3 = p_min if p3 < p_min else p_max
+                saturated[base + 2] = True
+            pressures[base] = p1
+            pressures[base + 1] = p2
+            pressures[base + 2] = p3
         return GaitOutput(
-            pressures=tuple(pressures),
-            saturated=tuple(saturated),
-            mode=state.mode,
-            rho3=radii[1],
-            rho4=radii[2],
-            phase=state.phase,
-            cog_shift=abs(state.cog),
-            roles=self._roles[state.orientation],
-            theta=tuple(thetas),
-            phi=tuple(phis),
-            blend=weights[_MODE_INDEX[state.mode]],
+            tuple(pressures),
+            tuple(saturated),
+            state.mode,
+            radii[1],
+            radii[2],
+            state.phase,
+            abs(cog),
+            self._roles[state.orientation],
+            tuple(thetas),
+            tuple(phis),
+            weights[active],
         )
 
 

@@ -162,12 +162,16 @@ def crawl_radii(sigma_x: float, sigma_y: float, config: JoystickConfig) -> tuple
     """
     k, dz = config.step_sharpness, config.dead_zone
     v = math.hypot(sigma_x, sigma_y)
-    rho3 = smooth_step(sigma_x, v, k) * (sigma_x + v) * smooth_step(-sigma_x, -dz, k) + (v - dz) * smooth_step(
-        sigma_x, dz, k
-    )
-    rho4 = smooth_step(-sigma_x, v, k) * (-sigma_x + v) * smooth_step(sigma_x, -dz, k) + (v - dz) * smooth_step(
-        -sigma_x, dz, k
-    )
+    tanh = math.tanh
+    # f(a, b) inlined (this runs on every control tick); the arguments are those of eq. (10)
+    f_sx_v = 0.5 * (tanh(k * (sigma_x + v)) + 1.0)  # f(sx, v)
+    f_msx_v = 0.5 * (tanh(k * (v - sigma_x)) + 1.0)  # f(-sx, v)
+    f_msx_mdz = 0.5 * (tanh(k * (-sigma_x - dz)) + 1.0)  # f(-sx, -D): corrected (E4)
+    f_sx_mdz = 0.5 * (tanh(k * (sigma_x - dz)) + 1.0)  # f(sx, -D)
+    f_sx_dz = 0.5 * (tanh(k * (sigma_x + dz)) + 1.0)  # f(sx, D)
+    f_msx_dz = 0.5 * (tanh(k * (dz - sigma_x)) + 1.0)  # f(-sx, D)
+    rho3 = f_sx_v * (sigma_x + v) * f_msx_mdz + (v - dz) * f_sx_dz
+    rho4 = f_msx_v * (v - sigma_x) * f_sx_mdz + (v - dz) * f_msx_dz
     return rho3, rho4
 
 
