@@ -1,0 +1,183 @@
+"""Settings of the simulated robot: physics, regulators and the simulated stereo camera.
+
+The geometry (lengths, masses, limb frames) is *not* here: it comes from :class:`common.config.RobotConfig`
+so that the simulation and the gait core can never disagree about the robot. What is here is what only a
+simulation needs: the integrator, how stiff the simulated limbs are, the regulator lag, ground friction,
+the world, and the virtual camera's optics.
+
+Both dataclasses are frozen and validated in ``__post_init__`` (a bad value raises
+:class:`common.config.ConfigError` naming the key, the value and the allowed range); ``from_mapping`` builds
+one from the driver's TOML table and rejects unknown keys.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+from common.config import ConfigError, check_range
+
+WORLD_NAMES = ("carpet", "obstacle_course", "ledge")
+"""Worlds :mod:`robot_edge.sim.worlds` can build (chosen by ``world`` in the configuration)."""
+
+#: Keys a driver table may carry that belong to the edge, not to the simulation.
+DRIVER_KEYS = frozenset({"driver"})
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Physics of the simulated robot (MuJoCo)."""
+
+    world: str = "carpet"
+    """Which world to build: "carpet" (flat floor), "obstacle_course" (Fig. 10/11), "ledge" (Fig. 9)."""
+    timestep: float = 0.001
+    """s. MuJoCo integration step (1 ms: stable with the stiff limbs below and the implicitfast integrator)."""
+    links_per_limb: int = 8
+    """Capsule links per limb, each with two bending hinges at its base (the authors' PyBullet model: 8)."""
+    regulator_tau: float = 0.15
+    """s. Time constant of the first-order lag between a commanded and a realised PMA pressure (an SMC
+    ITV3050 responds in about 0.1 s; the tubing adds some)."""
+    limb_stiffness: float = 1.0
+    """Scale on the hinge stiffness and damping below (1 = nominal). The locomotion study varies it +-25 %."""
+    hinge_kp: float = 60.0
+    """N m/rad. Position-servo stiffness of one hinge. Chosen so a ground limb carrying a third of the robot's
+    weight (about 2 N at 0.2 m) sags by well under a degree per hinge (see docs/simulation.md)."""
+    hinge_kv: float = 0.6
+    """N m s/rad. Position-servo damping of one hinge (critically damps a link against the armature)."""
+    hinge_armature: float = 2e-4
+    """kg m^2. Rotor-like inertia added to every hinge. The distal links alone are so light (about 10 g)
+    that a stiff servo on them would need a step below 0.1 ms; the armature keeps a 1 ms step stable and
+    leaves the whole-body dynamics (hub and limb masses) untouched."""
+    ground_friction: float = 0.8
+    """Sliding friction coefficient of the floor (the paper's carpet; not measured in the paper)."""
+    tip_friction: float = 1.2
+    """Sliding friction coefficient of the limb tips (the paper adds friction tape to the tips, Sec. VI-B).
+    MuJoCo uses the larger of the two surfaces' coefficients for a contact."""
+    hub_radius: float = 0.03
+    """m. Radius of the sphere standing in for the 3D-printed tetrahedral joint (collision and inertia)."""
+    imu_noise: float = 0.0
+    """rad. Standard deviation of the orientation sensor's noise (0: perfect IMU)."""
+    seed: int = 0
+    """Seed of the IMU noise generator, so that noisy runs are reproducible."""
+    realtime_factor: float = 1.0
+    """Simulated seconds per wall second when the simulation runs on its own thread (1 = real time)."""
+
+    def __post_init__(self) -> None:
+        if self.world not in WORLD_NAMES:
+            raise ConfigError(f"sim.world = {self.world!r}: allowed values are {', '.join(WORLD_NAMES)}")
+        check_range("sim.timestep", self.timestep, 1e-5, 0.01)
+        if isinstance(self.links_per_limb, bool) or not isinstance(self.links_per_limb, int):
+            raise ConfigError(f"sim.links_per_limb = {self.links_per_limb!r}: expected an integer")
+        check_range("sim.links_per_limb", self.links_per_limb, 2, 32)
+        check_range("sim.regulator_tau", self.regulator_tau, 0.0, 5.0)
+        check_range("sim.limb_stiffness", self.limb_stiffness, 0.0, 100.0, lo_open=True)
+        check_range("sim.hinge_kp", self.hinge_kp, 0.0, 1e5, lo_open=True)
+        check_range("sim.hinge_kv", self.hinge_kv, 0.0, 1e3)
+        check_range("sim.hinge_armature", self.hinge_armature, 0.0, 1.0)
+        check_range("sim.ground_friction", self.ground_friction, 0.0, 10.0, lo_open=True)
+        check_range("sim.tip_friction", self.tip_friction, 0.0, 10.0, lo_open=True)
+        check_range("sim.hub_radius", self.hub_radius, 0.001, 0.5)
+        check_range("sim.imu_noise", self.imu_noise, 0.0, 1.0)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
+            raise ConfigError(f"sim.seed = {self.seed!r}: expected an integer")
+        check_range("sim.realtime_factor", self.realtime_factor, 0.01, 100.0)
+
+    @property
+    def kp(self) -> float:
+        """N m/rad. Effective hinge stiffness (``hinge_kp * limb_stiffness``)."""
+        return self.hinge_kp * self.limb_stiffness
+
+    @property
+    def kv(self) -> float:
+        """N m s/rad. Effective hinge damping, scaled with the stiffness so the damping ratio is kept."""
+        return self.hinge_kv * math.sqrt(self.limb_stiffness)
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any], *, ignore: Iterable[str] = DRIVER_KEYS) -> SimConfig:
+        """Build from a TOML table; keys in ``ignore`` are skipped, other unknown keys are errors."""
+        return _from_mapping(cls, data, "sim", ignore)
+
+
+@dataclass(frozen=True)
+class SimCameraConfig:
+    """The simulated stereo camera on Limb1's tip (the paper's Hotpet dual-lens camera, Sec. V-C)."""
+
+    fps: float = 15.0
+    """Hz. Frames rendered per second of simulated time (software rendering: ~40 ms per view here)."""
+    width: int = 320
+    """px. Width of one eye's image; the merged frame is twice as wide (paper: 640x240 merged)."""
+    height: int = 240
+    """px. Height of one eye's image."""
+    fovy_deg: float = 60.0
+    """deg. Vertical field of view of each eye. The paper gives a 2 mm focal length but no sensor size."""
+    baseline: float = 0.060
+    """m. Distance between the two eyes (paper: 60 mm)."""
+    tilt_deg: float = 10.0
+    """deg. Downward pitch of the optical axes from Limb1's tip plane, so the floor ahead is in view."""
+    mount_height: float = 0.025
+    """m. Height of the optical centres above Limb1's tip along its axis (on top of the end cap)."""
+    near: float = 0.01
+    """m. Near clipping plane of the render."""
+    far: float = 10.0
+    """m. Far clipping plane of the render."""
+
+    def __post_init__(self) -> None:
+        check_range("camera.fps", self.fps, 0.0, 240.0, lo_open=True)
+        for key in ("width", "height"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ConfigError(f"camera.{key} = {value!r}: expected an integer")
+            check_range(f"camera.{key}", value, 16, 2048)
+        check_range("camera.fovy_deg", self.fovy_deg, 1.0, 170.0)
+        check_range("camera.baseline", self.baseline, 0.001, 1.0)
+        check_range("camera.tilt_deg", self.tilt_deg, -90.0, 90.0)
+        check_range("camera.mount_height", self.mount_height, 0.0, 0.5)
+        check_range("camera.near", self.near, 0.0, 1.0, lo_open=True)
+        check_range("camera.far", self.far, self.near, 1e4, lo_open=True)
+
+    @property
+    def focal_px(self) -> float:
+        """px. Focal length in pixels implied by the vertical field of view (square pixels)."""
+        return 0.5 * self.height / math.tan(math.radians(self.fovy_deg) / 2.0)
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any], *, ignore: Iterable[str] = DRIVER_KEYS) -> SimCameraConfig:
+        """Build from a TOML table; keys in ``ignore`` are skipped, other unknown keys are errors."""
+        return _from_mapping(cls, data, "camera", ignore)
+
+
+T = TypeVar("T")
+
+
+def _from_mapping(cls: type[T], data: Mapping[str, Any], prefix: str, ignore: Iterable[str]) -> T:
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{prefix}: expected a table, got {data!r}")
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    skipped = set(ignore)
+    unknown = sorted(set(data) - names - skipped)
+    if unknown:
+        raise ConfigError(f"unknown key '{prefix}.{unknown[0]}'; known keys: {', '.join(sorted(names))}")
+    return cls(**{k: v for k, v in data.items() if k in names})
+
+
+def split_section(section: Mapping[str, Any]) -> tuple[SimConfig, SimCameraConfig]:
+    """Split one driver table that may hold both physics and camera keys into the two configurations.
+
+    The camera's table may carry physics keys too (whichever sim device starts first builds the world),
+    so a key is accepted if either dataclass knows it.
+    """
+    if not isinstance(section, Mapping):
+        raise ConfigError(f"sim: expected a table, got {section!r}")
+    sim_names = {f.name for f in dataclasses.fields(SimConfig)}
+    cam_names = {f.name for f in dataclasses.fields(SimCameraConfig)}
+    unknown = sorted(set(section) - sim_names - cam_names - DRIVER_KEYS)
+    if unknown:
+        raise ConfigError(
+            f"unknown key '{unknown[0]}' in a sim driver table; known keys: {', '.join(sorted(sim_names | cam_names))}"
+        )
+    sim = SimConfig(**{k: v for k, v in section.items() if k in sim_names})
+    cam = SimCameraConfig(**{k: v for k, v in section.items() if k in cam_names})
+    return sim, cam

@@ -1,0 +1,313 @@
+"""The MuJoCo model of the tetrahedral robot, generated from :class:`common.config.RobotConfig`.
+
+There is no second copy of the geometry: the limb frames come from eq. (6) as the kinematics package
+implements it (:func:`common.kinematics.robot.limb_base_transforms`, corrected order, erratum E1), the
+lengths, diameter and masses from the configuration.
+
+Each limb is a chain of ``N = links_per_limb`` capsules (the authors' PyBullet model: 8 links, two revolute
+joints each). The joints sit at the arc points ``xi = (k + 1/2) / N``, k = 0..N-1: a half-length stub is
+fixed to the hub, then N - 1 full links and a half-length tip link. Giving every joint the same bend
+``phi / N`` about the arc's bending axis makes the chain the trapezoidal-rule discretisation of the
+constant-curvature arc of eq. (4): its tip direction is exact and its tip position is off by about
+``L phi^2 / (12 N^2)`` (0.5 mm at phi = 1.2 rad, N = 8). With joints at the link bases instead (the naive
+choice) the whole chain would lean by half a joint angle and the tip would miss eq. (4) by centimetres.
+
+Each joint is two hinges, about the limb frame's X then Y (a universal joint). The pair of angles that turns
+the link's axis exactly onto the arc's is :func:`hinge_angles`. The hinges are driven by MuJoCo position
+servos (kp, kv) whose targets the simulation writes (see :mod:`robot_edge.sim.simulation`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Final
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from common.config import RobotConfig
+from common.kinematics.module import PHI_MAX
+from common.kinematics.robot import LIMB_COUNT, limb_base_transforms, tip_positions
+from robot_edge.sim.config import SimCameraConfig, SimConfig
+from robot_edge.sim.worlds import World
+
+FloatArray = NDArray[np.float64]
+
+ROBOT_COLLISION: Final = 'contype="1" conaffinity="2"'
+"""Collision bits of every robot geom: it touches the world (group 2), never itself."""
+
+LIMB_COLOURS: Final = ("0.20 0.45 0.90 1", "0.90 0.25 0.20 1", "0.95 0.80 0.15 1", "0.25 0.70 0.30 1")
+"""Tip colours of Limbs 1-4 (blue, red, yellow, green), so renders show which limb is where (Fig. 9)."""
+
+
+def hinge_angles(theta: ArrayLike, phi: ArrayLike, links: int) -> FloatArray:
+    """Angles (rad) of the X and Y hinges of every joint of a limb bent to ``(theta, phi)``, shape ``(..., 2)``.
+
+    Every joint of a constant-curvature arc turns by ``a = phi / links`` about the bending axis
+    ``u = (-sin theta, cos theta, 0)`` of eq. (3) (``R_Z(theta) R_Y(a) R_Z(-theta)``). Two hinges
+    ``R_X(ax) R_Y(ay)`` cannot produce that rotation exactly, but they can send the link's axis +Z to the
+    same direction ``(cos theta sin a, sin theta sin a, cos a)``:
+
+        ay = asin(cos theta sin a),   ax = atan2(-sin theta sin a, cos a)
+
+    The residual twist about the link axis is of order a^2 sin(2 theta) / 4 per joint (a few mrad) and does
+    not move the centre line.
+    """
+    theta = np.asarray(theta, dtype=np.float64)
+    a = np.asarray(phi, dtype=np.float64) / links
+    sa = np.sin(a)
+    ay = np.arcsin(np.clip(np.cos(theta) * sa, -1.0, 1.0))
+    ax = np.arctan2(-np.sin(theta) * sa, np.cos(a))
+    return np.stack(np.broadcast_arrays(ax, ay), axis=-1)
+
+
+def _vec(values: ArrayLike) -> str:
+    return " ".join(f"{float(v):.9g}" for v in np.asarray(values, dtype=np.float64).ravel())
+
+
+def quat_from_matrix(r: FloatArray) -> FloatArray:
+    """Unit quaternion (w, x, y, z) of the rotation matrix ``r`` (Shepperd's method)."""
+    tr = float(np.trace(r))
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = [0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
+    else:
+        i = int(np.argmax(np.diag(r)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(1.0 + r[i, i] - r[j, j] - r[k, k])
+        q = [0.0, 0.0, 0.0, 0.0]
+        q[0] = (r[k, j] - r[j, k]) / s
+        q[1 + i] = 0.25 * s
+        q[1 + j] = (r[j, i] + r[i, j]) / s
+        q[1 + k] = (r[k, i] + r[i, k]) / s
+    out = np.asarray(q, dtype=np.float64)
+    return out / np.linalg.norm(out)
+
+
+def spawn_height(robot: RobotConfig, sim: SimConfig, floor_height: float) -> float:
+    """m. Hub height at which the straight robot stands with its tips 2 mm above ``floor_height``."""
+    tips = tip_positions(robot, np.zeros(LIMB_COUNT), np.zeros(LIMB_COUNT))
+    lowest = min(float(tips[:, 2].min()), -sim.hub_radius)
+    return floor_height - lowest + robot.module.diameter / 2.0 + 0.002
+
+
+def _limb_xml(robot: RobotConfig, sim: SimConfig, cam: SimCameraConfig | None, limb: int) -> str:
+    """The bodies of one limb (index 0..3), to be nested in the hub body."""
+    n = sim.links_per_limb
+    length, radius, mass = robot.module.length, robot.module.diameter / 2.0, robot.module.mass
+    full, half = length / n, length / (2.0 * n)
+    base = limb_base_transforms(robot)[limb]
+    hinge_limit = 1.5 * PHI_MAX / n  # room for overshoot under load; the servo targets stay within PHI_MAX / n
+    j = limb + 1
+    pad = "      "
+    lines = [
+        f'{pad}<body name="limb{j}" pos="{_vec(base[:3, 3])}" quat="{_vec(quat_from_matrix(base[:3, :3]))}">',
+        f'{pad}  <geom name="limb{j}_stub" class="limb" fromto="0 0 0 0 0 {half:.9g}" mass="{mass / (2 * n):.9g}"/>',
+    ]
+    depth = 1
+    for k in range(n):
+        seg = half if k == n - 1 else full
+        seg_mass = mass / (2 * n) if k == n - 1 else mass / n
+        z0 = half if k == 0 else full
+        ind = pad + "  " * (depth + 1)
+        lines.append(f'{ind[:-2]}<body name="limb{j}_link{k}" pos="0 0 {z0:.9g}">')
+        lines.append(f'{ind}<joint name="limb{j}_j{k}x" class="hinge" axis="1 0 0" range="{-hinge_limit:.6f} {hinge_limit:.6f}"/>')
+        lines.append(f'{ind}<joint name="limb{j}_j{k}y" class="hinge" axis="0 1 0" range="{-hinge_limit:.6f} {hinge_limit:.6f}"/>')
+        cls = "tip" if k == n - 1 else "limb"
+        rgba = f' rgba="{LIMB_COLOURS[limb]}"' if k == n - 1 else ""
+        lines.append(
+            f'{ind}<geom name="limb{j}_link{k}" class="{cls}" fromto="0 0 0 0 0 {seg:.9g}" '
+            f'mass="{seg_mass:.9g}"{rgba}/>'
+        )
+        if k == n - 1:
+            lines.append(f'{ind}<site name="limb{j}_tip" pos="0 0 {seg:.9g}" size="0.004"/>')
+            if limb == 0 and cam is not None:
+                lines.extend(_camera_xml(cam, seg, ind))
+        depth += 1
+    for d in range(depth - 1, 0, -1):
+        lines.append(pad + "  " * d + "</body>")
+    lines.append(f"{pad}</body>")
+    return "\n".join(lines)
+
+
+def _camera_xml(cam: SimCameraConfig, tip_z: float, ind: str) -> list[str]:
+    """Two cameras ``baseline`` apart across Limb1's tip, looking along the robot's +X, pitched down.
+
+    A MuJoCo camera looks along its -Z with +Y up: z_cam = -forward, y_cam = up, x_cam = y x z (to the
+    right, i.e. the robot's -Y). The left eye sits at +Y (the robot's left).
+    """
+    t = math.radians(cam.tilt_deg)
+    forward = np.array([math.cos(t), 0.0, -math.sin(t)])
+    up = np.array([math.sin(t), 0.0, math.cos(t)])
+    x_cam = np.cross(up, -forward)
+    axes = _vec(np.concatenate([x_cam, up]))
+    z = tip_z + cam.mount_height
+    b = cam.baseline / 2.0
+    return [
+        f'{ind}<camera name="cam_left" pos="0 {b:.9g} {z:.9g}" xyaxes="{axes}" fovy="{cam.fovy_deg:.9g}"/>',
+        f'{ind}<camera name="cam_right" pos="0 {-b:.9g} {z:.9g}" xyaxes="{axes}" fovy="{cam.fovy_deg:.9g}"/>',
+    ]
+
+
+def build_mjcf(robot: RobotConfig, sim: SimConfig, world: World, camera: SimCameraConfig | None = None,
+               *, fixed_base: bool = False) -> str:
+    """The MJCF text of the robot in ``world``.
+
+    ``fixed_base`` welds the hub in the air (no free joint) for the tests that hold a limb up and compare
+    its tip with eq. (4). ``camera`` adds the stereo pair on Limb1's tip (default optics if None).
+    """
+    cam = camera if camera is not None else SimCameraConfig()
+    n = sim.links_per_limb
+    radius = robot.module.diameter / 2.0
+    hub_z = spawn_height(robot, sim, world.floor_height) + (0.3 if fixed_base else 0.0)
+    x0, y0 = world.spawn_xy
+    limbs = "\n".join(_limb_xml(robot, sim, cam, limb) for limb in range(LIMB_COUNT))
+    hinge_limit = PHI_MAX / n
+    actuators = "\n".join(
+        f'    <position name="limb{j}_j{k}{ax}" joint="limb{j}_j{k}{ax}" class="servo" '
+        f'ctrlrange="{-hinge_limit:.6f} {hinge_limit:.6f}"/>'
+        for j in range(1, LIMB_COUNT + 1)
+        for k in range(n)
+        for ax in ("x", "y")
+    )
+    freejoint = "" if fixed_base else '      <freejoint name="root"/>\n'
+    return f"""<mujoco model="tetra">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{sim.timestep:.9g}" integrator="implicitfast" gravity="0 0 -9.81"/>
+  <statistic extent="1" center="0 0 0.1"/>
+  <visual>
+    <global offwidth="{max(cam.width, 640)}" offheight="{max(cam.height, 480)}"/>
+    <map znear="{cam.near:.9g}" zfar="{cam.far:.9g}"/>
+    <quality shadowsize="0"/>
+  </visual>
+  <default>
+    <default class="limb">
+      <geom type="capsule" size="{radius:.9g}" {ROBOT_COLLISION} condim="3"
+            friction="{sim.ground_friction:.9g} 0.005 0.0001" rgba="0.85 0.85 0.82 1"/>
+    </default>
+    <default class="tip">
+      <geom type="capsule" size="{radius:.9g}" {ROBOT_COLLISION} condim="3"
+            friction="{sim.tip_friction:.9g} 0.005 0.0001"/>
+    </default>
+    <default class="hinge">
+      <joint type="hinge" armature="{sim.hinge_armature:.9g}" limited="true"/>
+    </default>
+    <default class="servo">
+      <position kp="{sim.kp:.9g}" kv="{sim.kv:.9g}"/>
+    </default>
+  </default>
+  <asset>{world.assets}  </asset>
+  <worldbody>
+{world.bodies}    <body name="hub" pos="{x0:.9g} {y0:.9g} {hub_z:.9g}">
+{freejoint}      <geom name="hub" type="sphere" size="{sim.hub_radius:.9g}" mass="{robot.hub_mass:.9g}" {ROBOT_COLLISION}
+            rgba="0.3 0.3 0.3 1"/>
+      <site name="imu" size="0.005"/>
+      <camera name="chase" mode="trackcom" pos="-0.9 -0.9 0.8" xyaxes="0.707 -0.707 0 0.4 0.4 0.82"/>
+{limbs}
+    </body>
+  </worldbody>
+  <actuator>
+{actuators}
+  </actuator>
+  <sensor>
+    <framequat name="imu_quat" objtype="site" objname="imu"/>
+    <gyro name="imu_gyro" site="imu"/>
+    <accelerometer name="imu_acc" site="imu"/>
+  </sensor>
+</mujoco>
+"""
+
+
+@dataclass(frozen=True)
+class ModelLayout:
+    """Indices into a compiled model: where each limb's hinges, servos and tip live."""
+
+    links: int
+    hinge_qpos: Any
+    """int array (4, links, 2): qpos address of every (limb, joint, x|y) hinge."""
+    hinge_dof: Any
+    """int array (4, links, 2): dof address of every hinge."""
+    actuators: Any
+    """int array (4, links, 2): actuator index of every hinge's servo."""
+    tip_sites: Any
+    """int array (4,): site index of every limb tip."""
+    limb_bodies: Any
+    """int array (4,): body index of every limb's base (the stub fixed to the hub)."""
+    tip_geoms: Any
+    """int array (4,): geom index of every limb's tip link."""
+    robot_geoms: Any
+    """int array: every geom of the robot (hub and limbs)."""
+    hub_body: int
+    imu_site: int
+    imu_quat_adr: int
+    imu_gyro_adr: int
+    imu_acc_adr: int
+    free_qpos: int
+    """qpos address of the free joint (-1 for a fixed-base model)."""
+    free_dof: int
+
+
+def layout(model: Any, links: int) -> ModelLayout:
+    """Look up every index the simulation needs in a model compiled from :func:`build_mjcf`."""
+    import mujoco
+
+    def jid(name: str) -> int:
+        return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name))
+
+    def aid(name: str) -> int:
+        return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name))
+
+    def obj(kind: Any, name: str) -> int:
+        idx = int(mujoco.mj_name2id(model, kind, name))
+        if idx < 0:
+            raise ValueError(f"model has no {kind} named {name!r}")
+        return idx
+
+    names = [[[f"limb{j}_j{k}{ax}" for ax in ("x", "y")] for k in range(links)] for j in range(1, LIMB_COUNT + 1)]
+    joints = np.array([[[jid(n) for n in pair] for pair in limb] for limb in names])
+    if np.any(joints < 0):
+        raise ValueError("model does not have the expected hinges (was it built with the same links_per_limb?)")
+    hub = obj(mujoco.mjtObj.mjOBJ_BODY, "hub")
+    root = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "root"))
+
+    def sensor_adr(name: str) -> int:
+        return int(model.sensor_adr[obj(mujoco.mjtObj.mjOBJ_SENSOR, name)])
+
+    robot_bodies = {hub} | {b for b in range(model.nbody) if _is_descendant(model, b, hub)}
+    return ModelLayout(
+        links=links,
+        hinge_qpos=model.jnt_qposadr[joints],
+        hinge_dof=model.jnt_dofadr[joints],
+        actuators=np.array([[[aid(n) for n in pair] for pair in limb] for limb in names]),
+        tip_sites=np.array([obj(mujoco.mjtObj.mjOBJ_SITE, f"limb{j}_tip") for j in range(1, LIMB_COUNT + 1)]),
+        limb_bodies=np.array([obj(mujoco.mjtObj.mjOBJ_BODY, f"limb{j}") for j in range(1, LIMB_COUNT + 1)]),
+        tip_geoms=np.array(
+            [obj(mujoco.mjtObj.mjOBJ_GEOM, f"limb{j}_link{links - 1}") for j in range(1, LIMB_COUNT + 1)]
+        ),
+        robot_geoms=np.array([g for g in range(model.ngeom) if int(model.geom_bodyid[g]) in robot_bodies]),
+        hub_body=hub,
+        imu_site=obj(mujoco.mjtObj.mjOBJ_SITE, "imu"),
+        imu_quat_adr=sensor_adr("imu_quat"),
+        imu_gyro_adr=sensor_adr("imu_gyro"),
+        imu_acc_adr=sensor_adr("imu_acc"),
+        free_qpos=int(model.jnt_qposadr[root]) if root >= 0 else -1,
+        free_dof=int(model.jnt_dofadr[root]) if root >= 0 else -1,
+    )
+
+
+def _is_descendant(model: Any, body: int, ancestor: int) -> bool:
+    while body > 0:
+        if body == ancestor:
+            return True
+        body = int(model.body_parentid[body])
+    return False
+
+
+def compile_model(robot: RobotConfig, sim: SimConfig, world: World, camera: SimCameraConfig | None = None,
+                  *, fixed_base: bool = False) -> tuple[Any, ModelLayout]:
+    """Compile :func:`build_mjcf` into a ``mujoco.MjModel`` and look up its :class:`ModelLayout`."""
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_string(build_mjcf(robot, sim, world, camera, fixed_base=fixed_base))
+    return model, layout(model, sim.links_per_limb)

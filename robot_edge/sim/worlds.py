@@ -1,0 +1,117 @@
+"""The worlds the simulated robot crawls in, as MJCF fragments.
+
+- ``carpet``: a flat floor with a random, high-contrast carpet texture (block matching needs texture).
+- ``obstacle_course``: the paper's teleoperation course (Fig. 10, Fig. 11): three textured obstacles on the
+  carpet and a gap between two walls narrower than the robot's footprint.
+- ``ledge``: an elevated floor with an edge to fall from onto the carpet below (the topple test, Fig. 9).
+
+Every world spawns the robot with its {O_R} X axis along the world's +X. Environment geoms are in collision
+group 2 (``contype=2, conaffinity=1``) and the robot's in group 1, so the robot touches the world but never
+itself (limb-limb contacts would need a model of the soft shells that this simulation does not have).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Final
+
+from robot_edge.sim.config import WORLD_NAMES
+
+ENV_COLLISION: Final = 'contype="2" conaffinity="1"'
+"""Collision bits of every environment geom (the robot's are contype=1, conaffinity=2)."""
+
+_ASSETS: Final = """
+    <texture name="carpet" type="2d" builtin="checker" rgb1="0.42 0.36 0.30" rgb2="0.30 0.26 0.22"
+             mark="random" markrgb="0.85 0.80 0.70" random="0.25" width="512" height="512"/>
+    <material name="carpet" texture="carpet" texrepeat="12 12" texuniform="true" reflectance="0"/>
+    <texture name="crate" type="2d" builtin="checker" rgb1="0.75 0.55 0.25" rgb2="0.35 0.22 0.10"
+             mark="random" markrgb="0.95 0.95 0.90" random="0.3" width="256" height="256"/>
+    <material name="crate" texture="crate" texrepeat="6 6" texuniform="true"/>
+    <texture name="wall" type="2d" builtin="checker" rgb1="0.55 0.60 0.70" rgb2="0.20 0.25 0.35"
+             mark="random" markrgb="1 1 1" random="0.3" width="256" height="256"/>
+    <material name="wall" texture="wall" texrepeat="8 8" texuniform="true"/>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.55 0.65 0.80" rgb2="0.15 0.15 0.20"
+             width="256" height="256"/>
+"""
+
+
+@dataclass(frozen=True)
+class World:
+    """One world: its MJCF fragments and where the robot starts."""
+
+    name: str
+    assets: str
+    """MJCF put inside ``<asset>``."""
+    bodies: str
+    """MJCF put inside ``<worldbody>`` (lights, floors, obstacles)."""
+    spawn_xy: tuple[float, float]
+    """m. Where the robot's centre starts, in world coordinates."""
+    floor_height: float
+    """m. Height of the surface the robot starts on."""
+    description: str
+
+
+def _floor(extra: str = "") -> str:
+    return (
+        '    <light name="sun" pos="0 0 4" dir="0.2 0.1 -1" directional="true" diffuse="0.8 0.8 0.8" '
+        'castshadow="false"/>\n'
+        '    <light name="fill" pos="0 0 3" dir="0 0 -1" directional="true" diffuse="0.3 0.3 0.3" '
+        'castshadow="false"/>\n'
+        f'    <geom name="floor" type="plane" size="20 20 0.1" material="carpet" {ENV_COLLISION}/>\n' + extra
+    )
+
+
+def _box(name: str, pos: tuple[float, float, float], half: tuple[float, float, float], material: str) -> str:
+    p = " ".join(f"{v:.4f}" for v in pos)
+    s = " ".join(f"{v:.4f}" for v in half)
+    return f'    <geom name="{name}" type="box" pos="{p}" size="{s}" material="{material}" {ENV_COLLISION}/>\n'
+
+
+def carpet() -> World:
+    """A flat carpeted floor."""
+    return World("carpet", _ASSETS, _floor(), (0.0, 0.0), 0.0, "flat carpet")
+
+
+def obstacle_course(gap_width: float = 0.30) -> World:
+    """Three obstacles and a gap narrower than the robot (Fig. 10, Fig. 11).
+
+    The robot's ground-limb tips span about 0.39 m side to side (Limb3 to Limb4) plus their 40 mm
+    diameter; ``gap_width`` (m, default 0.30) between the two walls ahead is narrower, so the robot must
+    squeeze through with its limbs deforming, as in Fig. 10.
+    """
+    wall_half_len, wall_half_thick, wall_half_h = 0.15, 0.05, 0.08
+    gap_x = 0.9
+    y_off = gap_width / 2.0 + wall_half_thick
+    extra = (
+        _box("obstacle1", (0.55, 0.45, 0.10), (0.10, 0.10, 0.10), "crate")
+        + _box("obstacle2", (1.40, -0.45, 0.12), (0.12, 0.12, 0.12), "crate")
+        + _box("obstacle3", (1.75, 0.35, 0.08), (0.08, 0.15, 0.08), "crate")
+        + _box("gap_left", (gap_x, y_off, wall_half_h), (wall_half_len, wall_half_thick, wall_half_h), "wall")
+        + _box("gap_right", (gap_x, -y_off, wall_half_h), (wall_half_len, wall_half_thick, wall_half_h), "wall")
+    )
+    return World(
+        "obstacle_course",
+        _ASSETS,
+        _floor(extra),
+        (0.0, 0.0),
+        0.0,
+        f"three obstacles and a {gap_width * 1000:.0f} mm gap at x = {gap_x} m",
+    )
+
+
+def ledge(height: float = 0.25, edge_x: float = 0.12) -> World:
+    """An elevated floor ``height`` m high whose edge is ``edge_x`` m ahead of the robot (Fig. 9).
+
+    The platform spans x in [-1.5, edge_x]; the carpet below continues beyond the edge.
+    """
+    half_len = (edge_x + 1.5) / 2.0
+    extra = _box("platform", (edge_x - half_len, 0.0, height / 2.0), (half_len, 1.0, height / 2.0), "crate")
+    return World("ledge", _ASSETS, _floor(extra), (0.0, 0.0), height, f"{height * 1000:.0f} mm ledge at x = {edge_x} m")
+
+
+def build_world(name: str) -> World:
+    """The world called ``name`` (one of :data:`robot_edge.sim.config.WORLD_NAMES`)."""
+    builders = {"carpet": carpet, "obstacle_course": obstacle_course, "ledge": ledge}
+    if name not in builders:
+        raise ValueError(f"unknown world {name!r}; known worlds: {', '.join(WORLD_NAMES)}")
+    return builders[name]()
