@@ -1,0 +1,254 @@
+"""The live depth map in half-block cells, its colour legend in metres, and the nearest-obstacle warning.
+
+Each terminal cell shows two pixels stacked: the upper half block "▀" in the foreground colour of the
+top pixel on the background colour of the bottom one, so a W x H image needs W cells x H/2 rows and the
+pixels come out square on a terminal whose cells are twice as tall as wide. The map is scaled (nearest
+neighbour) to the largest size that fits while keeping its aspect.
+
+Cost: a new map is quantised and laid out once, in ``update_map`` (numpy, then one pass that merges
+runs of equal cells into one segment); ``render_line`` only hands back the prepared strips. Only the
+newest map is kept: a map that arrives before the last one was drawn simply replaces it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from rich.segment import Segment
+from rich.style import Style
+from rich.text import Text
+from textual.app import ComposeResult
+from textual.containers import Vertical
+from textual.geometry import Size
+from textual.strip import Strip
+from textual.widget import Widget
+from textual.widgets import Static
+
+from console.widgets.depth_colours import INVALID, LEVELS, colour_table, quantise
+
+HALF_BLOCK = "▀"
+
+
+@dataclass(frozen=True, slots=True)
+class DepthFrame:
+    """One map as the console draws it."""
+
+    depth: NDArray[np.float32]
+    """m, shape (H, W); NaN where the map has no valid disparity."""
+    nearest: float | None
+    """m. Nearest obstacle in the forward window, as the robot computed it (None = nothing valid)."""
+    seq: int = 0
+    """The map's sequence number."""
+
+
+def fit_size(image_shape: tuple[int, int], cols: int, rows: int) -> tuple[int, int]:
+    """Pixel size (w, h) of the image scaled to fit ``cols`` x ``rows`` half-block cells, aspect kept.
+
+    ``h`` is even (two pixels per cell); both are at least 2 when there is room at all, else (0, 0).
+    """
+    height, width = image_shape
+    if cols < 1 or rows < 1 or height < 1 or width < 1:
+        return 0, 0
+    scale = min(cols / width, 2 * rows / height)
+    w = max(1, min(cols, int(width * scale)))
+    h = max(2, min(2 * rows, int(height * scale) // 2 * 2))
+    return w, h
+
+
+def resample_index(height: int, width: int, w: int, h: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Nearest-neighbour source rows and columns for an ``h`` x ``w`` target (pixel centres)."""
+    ys = np.minimum(((np.arange(h) + 0.5) * height / h).astype(np.intp), height - 1)
+    xs = np.minimum(((np.arange(w) + 0.5) * width / w).astype(np.intp), width - 1)
+    return ys, xs
+
+
+class DepthImage(Widget):
+    """The map itself (Line API widget)."""
+
+    DEFAULT_CSS = """
+    DepthImage { width: 1fr; height: 1fr; }
+    """
+
+    def __init__(self, *, max_range: float = 3.0, colormap: str = "grey", **kwargs: object) -> None:
+        super().__init__(**kwargs)  # type: ignore[arg-type]
+        self.max_range = max_range
+        self.table = colour_table(colormap)
+        self._styles = self._style_cache()
+        self._frame: DepthFrame | None = None
+        self._strips: list[Strip] = []
+        self._laid_out_for: tuple[int, int, int] | None = None  # (cols, rows, seq)
+        self.frames_drawn = 0
+        """Maps laid out for display (the benchmark's 'drawn' count)."""
+
+    def _style_cache(self) -> dict[int, Style]:
+        """Style for every (top, bottom) colour pair, keyed top * (LEVELS + 1) + bottom."""
+        from rich.color import Color
+
+        colours = [Color.from_rgb(*map(int, rgb)) for rgb in self.table]
+        n = LEVELS + 1
+        return {a * n + b: Style(color=colours[a], bgcolor=colours[b]) for a in range(n) for b in range(n)}
+
+    def set_colormap(self, name: str) -> None:
+        """Switch the colour scale and redraw."""
+        self.table = colour_table(name)
+        self._styles = self._style_cache()
+        self._laid_out_for = None
+        self.refresh()
+
+    def update_map(self, frame: DepthFrame) -> None:
+        """Show ``frame`` (it replaces any map not yet drawn)."""
+        self._frame = frame
+        self._layout(self.size)
+        self.refresh()
+
+    def on_resize(self) -> None:
+        self._laid_out_for = None
+        self._layout(self.size)
+
+    def _layout(self, size: Size) -> None:
+        frame = self._frame
+        cols, rows = size.width, size.height
+        if frame is None or cols < 1 or rows < 1:
+            self._strips = []
+            return
+        key = (cols, rows, id(frame))
+        if key == self._laid_out_for:
+            return
+        self._laid_out_for = key
+        self._strips = layout_strips(frame.depth, cols, rows, self.max_range, self._styles)
+        self.frames_drawn += 1
+
+    def render_line(self, y: int) -> Strip:
+        if y < len(self._strips):
+            return self._strips[y]
+        return Strip.blank(self.size.width, self.rich_style)
+
+
+def layout_strips(
+    depth: NDArray[np.floating], cols: int, rows: int, max_range: float, styles: dict[int, Style]
+) -> list[Strip]:
+    """The map as ``rows`` strips of ``cols`` cells (centred, half-block pixels); see the module docstring."""
+    height, width = depth.shape
+    w, h = fit_size((height, width), cols, rows)
+    if w == 0:
+        return []
+    ys, xs = resample_index(height, width, w, h)
+    index = quantise(np.asarray(depth)[np.ix_(ys, xs)], max_range)
+    pairs = index[0::2].astype(np.int32) * (LEVELS + 1) + index[1::2]  # (h/2, w): top and bottom pixel
+    left = (cols - w) // 2
+    top = (rows - h // 2) // 2
+    pad_left = [Segment(" " * left)] if left else []
+    pad_right_n = cols - w - left
+    pad_right = [Segment(" " * pad_right_n)] if pad_right_n else []
+    blank = Strip([Segment(" " * cols)], cols)
+    strips = [blank] * top
+    for row in pairs:
+        # runs of equal cells become one segment: the strip holds tens of segments, not hundreds
+        change = np.flatnonzero(np.diff(row)) + 1
+        starts = np.concatenate(([0], change))
+        ends = np.concatenate((change, [w]))
+        segments = list(pad_left)
+        for s, e in zip(starts.tolist(), ends.tolist(), strict=True):
+            segments.append(Segment(HALF_BLOCK * (e - s), styles[int(row[s])]))
+        segments.extend(pad_right)
+        strips.append(Strip(segments, cols))
+    strips.extend([blank] * (rows - len(strips)))
+    return strips
+
+
+class DepthLegend(Static):
+    """The colour scale with tick labels in metres, and the invalid-pixel colour."""
+
+    DEFAULT_CSS = """
+    DepthLegend { height: 2; width: 1fr; }
+    """
+
+    def __init__(self, *, max_range: float = 3.0, colormap: str = "grey", **kwargs: object) -> None:
+        super().__init__(**kwargs)  # type: ignore[arg-type]
+        self.max_range = max_range
+        self.colormap = colormap
+
+    def render(self) -> Text:
+        table = colour_table(self.colormap)
+        width = max(10, min(self.size.width - 12, 64))
+        bar = Text()
+        for i in range(width):
+            level = round(i * (LEVELS - 1) / max(1, width - 1))
+            r, g, b = (int(v) for v in table[level])
+            bar.append(" ", style=f"on rgb({r},{g},{b})")
+        r, g, b = (int(v) for v in table[INVALID])
+        bar.append("  ")
+        bar.append("  ", style=f"on rgb({r},{g},{b})")
+        bar.append(" none")
+        labels = [" "] * width
+        ticks = 4
+        for k in range(ticks + 1):
+            label = f"{self.max_range * k / ticks:.1f}" + ("m" if k == ticks else "")
+            pos = round(k * (width - 1) / ticks)
+            # first label starts at the left end, last ends at the right end, the others are centred
+            start = 0 if k == 0 else pos - len(label) + 1 if k == ticks else pos - len(label) // 2
+            start = max(0, min(width - len(label), start))
+            labels[start : start + len(label)] = list(label)
+        return Text.assemble(bar, "\n", "".join(labels))
+
+
+class NearestWarning(Static):
+    """The nearest obstacle's distance; a warning style when it is closer than the threshold."""
+
+    DEFAULT_CSS = """
+    NearestWarning { height: 1; width: 1fr; }
+    NearestWarning.-near { background: $error; color: $text; text-style: bold; }
+    """
+
+    def __init__(self, *, threshold: float = 0.3, **kwargs: object) -> None:
+        super().__init__(**kwargs)  # type: ignore[arg-type]
+        self.threshold = threshold
+        self.nearest: float | None = None
+        self.has_map = False
+
+    def show(self, nearest: float | None, *, has_map: bool = True) -> None:
+        """Update with the newest map's nearest-obstacle distance (m)."""
+        self.nearest, self.has_map = nearest, has_map
+        near = nearest is not None and nearest < self.threshold
+        self.set_class(near, "-near")
+        self.refresh()
+
+    def render(self) -> str:
+        if not self.has_map:
+            return "nearest obstacle: no map"
+        if self.nearest is None:
+            return "nearest obstacle: none in view"
+        if self.nearest < self.threshold:
+            return f"⚠ OBSTACLE {self.nearest:.2f} m AHEAD (< {self.threshold:.2f} m)"
+        return f"nearest obstacle: {self.nearest:.2f} m"
+
+
+class DepthPanel(Vertical):
+    """Map, legend and warning stacked: the console's left panel."""
+
+    DEFAULT_CSS = """
+    DepthPanel { height: 1fr; }
+    """
+
+    def __init__(self, *, max_range: float = 3.0, colormap: str = "grey", near_warning: float = 0.3,
+                 **kwargs: object) -> None:
+        super().__init__(**kwargs)  # type: ignore[arg-type]
+        self.image = DepthImage(max_range=max_range, colormap=colormap)
+        self.legend = DepthLegend(max_range=max_range, colormap=colormap)
+        self.warning = NearestWarning(threshold=near_warning)
+
+    def compose(self) -> ComposeResult:
+        yield self.image
+        yield self.warning
+        yield self.legend
+
+    def show(self, frame: DepthFrame) -> None:
+        """Draw a new map."""
+        self.image.update_map(frame)
+        self.warning.show(frame.nearest)
+
+    def clear(self) -> None:
+        """No map (robot offline)."""
+        self.warning.show(None, has_map=False)
