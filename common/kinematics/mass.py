@@ -37,8 +37,9 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 GAUSS_NODES: Final = 8
-"""Default number of Gauss-Legendre nodes along xi for the limb centroids (exact to rounding: the
-quadrature error for phi <= 2.34 is below 1e-17 L, see tests/test_mass.py)."""
+"""Default number of Gauss-Legendre nodes along xi for the limb centroids: exact to rounding for every
+phi <= PHI_MAX (8 and 20 nodes agree to a few ulp of L; the quadrature error bound is below 1e-17 L,
+see tests/test_mass.py)."""
 
 CONTACT_TOLERANCE: Final = 0.002
 """m. A limb whose lowest point is within this height of the ground counts as touching it. The limbs'
