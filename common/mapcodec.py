@@ -8,10 +8,12 @@ payload. The payload carries one *code* per pixel of the (optionally downsampled
     code 0          invalid (no match, occluded, out of range)
     code k >= 1     disparity d = min_disparity + (k - 1) / scale   [px of the full-resolution eye image]
 
-``scale`` is 16 for OpenCV's fixed-point disparity (4 fractional bits, StereoBM/StereoSGBM's CV_16S output)
-or 1 for integer-pixel maps. The codes are carried exactly: decoding returns the same disparities the
-encoder was given (or, for :attr:`Codec.U8_ZSTD`, their integer parts, which the header says with
-``scale = 1``). Depth is Z = f B / d (``focal_px``, ``baseline_m`` in the header); :func:`depth_m` does it.
+``scale`` (codes per pixel of disparity) is one of 16, 8, 4, 2, 1. 16 carries OpenCV's fixed-point disparity
+(4 fractional bits, StereoBM/StereoSGBM's CV_16S output) exactly; a smaller scale is asked of the encoder to
+drop fractional bits that block matching does not really resolve (each step down roughly halves the size on
+real maps): the disparity is then rounded *down* to a multiple of 1/scale px, and the header says so. Whatever
+the scale, the codes are carried exactly: decoding returns exactly the disparities the header's scale can
+express. Depth is Z = f B / d (``focal_px``, ``baseline_m`` in the header); :func:`depth_m` does it.
 
 Downsampling by ``k`` keeps, for each k x k block, the *largest* valid disparity (the nearest surface), so a
 thin link never hides an obstacle; disparities and ``focal_px`` stay in full-resolution pixels, so Z = f B / d
@@ -21,12 +23,14 @@ The payload codecs (measured in bench/bench_codec.py, table in docs/benchmarks.m
 
 - RAW: codes as uint16, uncompressed (reference; 153.6 kB at 320x240).
 - ZSTD: codes as uint16, zstd.
+- PLANES_ZSTD: codes as uint16 split into a low-byte plane and a high-byte plane (the high plane of
+  small codes is nearly constant), zstd. The default (bench/bench_codec.py).
 - DELTA_ZSTD: per-row horizontal differences of the codes (mod 2^16), zigzag-mapped so small steps of
-  either sign are small numbers, split into a low-byte and a high-byte plane, zstd. The default.
+  either sign are small numbers, byte planes, zstd.
 - RVL_ZSTD: RVL-style (Wilson 2017): alternating run lengths of invalid/valid pixels, then the zigzag
   deltas of the valid codes, zstd instead of RVL's nibble varints.
-- U8_ZSTD: integer-pixel disparity (scale 1) as one byte per pixel, zstd: lossy against 1/16 px input, so
-  the header says scale 1; needs fewer than 255 disparity levels.
+- U8_ZSTD: one byte per code, zstd: needs num_disparities x scale <= 254 (integer pixels, scale 1, for
+  the usual 64 or 128 disparities).
 
 :func:`decode_map` validates everything (magic, version, every header field's range, payload length, CRC-32,
 decompressed size, code range) and raises :class:`MapCodecError` on any malformed or truncated message.
@@ -61,6 +65,8 @@ MAX_SIDE: Final = 4096
 """px. Largest height or width a map may have."""
 MAX_DOWNSAMPLE: Final = 16
 """Largest downsampling factor."""
+SCALES: Final = (16, 8, 4, 2, 1)
+"""Allowed disparity resolutions, codes per px."""
 
 FLAG_CALIBRATED: Final = 1
 """flags bit: f and B come from a calibration file (clear: nominal values, depth approximate)."""
@@ -81,6 +87,7 @@ class Codec(IntEnum):
     DELTA_ZSTD = 2
     RVL_ZSTD = 3
     U8_ZSTD = 4
+    PLANES_ZSTD = 5
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,7 +105,7 @@ class MapHeader:
     codec: Codec
     """Payload codec."""
     scale: int
-    """Disparity codes per pixel of disparity: 16 (1/16 px steps) or 1 (integer px)."""
+    """Codes per pixel of disparity: 16 (1/16 px steps), 8, 4, 2 or 1 (integer px)."""
     downsample: int
     """The carried map is the full map reduced by this factor (1: full resolution)."""
     focal_px: float
@@ -172,15 +179,19 @@ def encode_map(
     min_disparity: int,
     num_disparities: int,
     nearest: Nearest | None = None,
-    codec: Codec = Codec.DELTA_ZSTD,
+    codec: Codec = Codec.PLANES_ZSTD,
+    scale: int = 16,
     downsample: int = 1,
     flags: int = 0,
     level: int = 1,
 ) -> bytes:
     """Encode an OpenCV fixed-point disparity map (CV_16S, 1/16 px) and its header into one message.
 
-    ``level`` is the zstd compression level (1 is fastest; higher levels gain little on disparity maps).
-    Raises :class:`MapCodecError` for input it cannot represent.
+    ``scale`` (16, 8, 4, 2 or 1) is the disparity resolution carried, codes per px: 16 is exact, smaller
+    values round the disparity down to a multiple of 1/scale px. ``level`` is the zstd compression level (1
+    is fastest; higher levels gain little on disparity maps). ``nearest`` and the position in it are in
+    full-resolution pixels whatever ``downsample`` is. Raises :class:`MapCodecError` for input it cannot
+    represent.
     """
     raw = np.asarray(disparity)
     if raw.ndim != 2 or raw.shape[0] < 1 or raw.shape[1] < 1:
@@ -191,14 +202,16 @@ def encode_map(
     _check_int("num_disparities", num_disparities, 1, 4095)
     _check_int("sequence", sequence, 0, 2**64 - 1)
     _check_int("flags", flags, 0, _KNOWN_FLAGS)
+    if scale not in SCALES:
+        raise MapCodecError(f"scale = {scale!r}: expected one of {SCALES}")
+    if codec is Codec.U8_ZSTD and num_disparities * scale > 254:
+        raise MapCodecError(f"U8_ZSTD carries at most 254 codes, num_disparities x scale = {num_disparities * scale}")
     codes = disparity_codes(raw, min_disparity, num_disparities)
-    scale = 16
-    if codec is Codec.U8_ZSTD:
-        if num_disparities > 254:
-            raise MapCodecError(f"U8_ZSTD carries at most 254 disparity levels, got num_disparities={num_disparities}")
-        # integer part of the disparity: code k (1/16 px) -> 1 + floor((k - 1) / 16), 0 stays 0
-        codes = np.where(codes > 0, ((codes.astype(np.int32) - 1) >> 4) + 1, 0).astype(np.uint16)
-        scale = 1
+    if scale != 16:
+        # code k at 1/16 px -> 1 + floor((k - 1) / (16 / scale)): the disparity rounded down; 0 stays 0
+        shift = (16 // scale).bit_length() - 1
+        codes = np.where(codes > 0, ((codes - np.uint16(1)) >> np.uint16(shift)) + np.uint16(1), np.uint16(0))
+        codes = codes.astype(np.uint16, copy=False)
     if downsample > 1:
         codes = _max_pool(codes, downsample)
     height, width = codes.shape
@@ -292,10 +305,8 @@ def _check_header(h: MapHeader) -> None:
     """Raise MapCodecError unless every header field is in range (shared by encoder and decoder)."""
     if not (1 <= h.height <= MAX_SIDE and 1 <= h.width <= MAX_SIDE):
         raise MapCodecError(f"map shape {h.height}x{h.width}: each side must be in [1, {MAX_SIDE}]")
-    if h.scale not in (1, 16):
-        raise MapCodecError(f"disparity scale {h.scale}: expected 1 or 16")
-    if (h.codec is Codec.U8_ZSTD) != (h.scale == 1):
-        raise MapCodecError(f"codec {h.codec.name} with scale {h.scale}: U8_ZSTD and only it carries scale 1")
+    if h.scale not in SCALES:
+        raise MapCodecError(f"disparity scale {h.scale}: expected one of {SCALES}")
     if not 1 <= h.downsample <= MAX_DOWNSAMPLE:
         raise MapCodecError(f"downsample {h.downsample}: expected 1..{MAX_DOWNSAMPLE}")
     if h.flags & ~_KNOWN_FLAGS:
@@ -308,8 +319,8 @@ def _check_header(h: MapHeader) -> None:
         raise MapCodecError(f"baseline_m {h.baseline_m!r}: expected a positive finite number")
     if not 1 <= h.num_disparities <= 4095 or h.num_disparities * h.scale + 1 > 0xFFFF:
         raise MapCodecError(f"num_disparities {h.num_disparities} out of range for scale {h.scale}")
-    if h.codec is Codec.U8_ZSTD and h.num_disparities > 254:
-        raise MapCodecError(f"U8_ZSTD with num_disparities {h.num_disparities} > 254")
+    if h.codec is Codec.U8_ZSTD and h.num_disparities * h.scale > 254:
+        raise MapCodecError(f"U8_ZSTD with num_disparities x scale = {h.num_disparities * h.scale} > 254")
     if not -4096 <= h.min_disparity <= 4096:
         raise MapCodecError(f"min_disparity {h.min_disparity} out of range")
     if math.isnan(h.nearest_m):
@@ -342,26 +353,23 @@ def _max_pool(codes: NDArray[np.uint16], k: int) -> NDArray[np.uint16]:
 def _zigzag(delta: NDArray[np.uint16]) -> NDArray[np.uint16]:
     """Map wrapped int16 differences to uint16 so that 0, -1, 1, -2, ... become 0, 1, 2, 3, ..."""
     s = delta.view(np.int16)
-    return ((s.astype(np.int32) << 1) ^ (s.astype(np.int32) >> 15)).astype(np.uint16)
+    return ((s << np.int16(1)) ^ (s >> np.int16(15))).view(np.uint16)
 
 
 def _unzigzag(z: NDArray[np.uint16]) -> NDArray[np.uint16]:
-    u = z.astype(np.int32)
-    return ((u >> 1) ^ -(u & 1)).astype(np.uint16)
+    one = np.uint16(1)
+    return (z >> one) ^ (np.uint16(0) - (z & one))  # wraps in uint16: 0 - 1 = 0xFFFF, all ones
 
 
 def _planes(values: NDArray[np.uint16]) -> bytes:
     """Low bytes then high bytes: the high plane of small numbers is almost all zeros, which zstd loves."""
-    b = values.astype("<u2", copy=False).view(np.uint8).reshape(-1, 2)
-    return b[:, 0].tobytes() + b[:, 1].tobytes()
+    b = np.ascontiguousarray(values, dtype="<u2").view(np.uint8).reshape(-1, 2)
+    return b.T.tobytes()
 
 
 def _unplanes(data: bytes, n: int) -> NDArray[np.uint16]:
-    b = np.frombuffer(data, dtype=np.uint8)
-    out = np.empty((n, 2), dtype=np.uint8)
-    out[:, 0] = b[:n]
-    out[:, 1] = b[n : 2 * n]
-    return out.view("<u2").reshape(n).astype(np.uint16)
+    b = np.frombuffer(data, dtype=np.uint8, count=2 * n).reshape(2, n)
+    return np.ascontiguousarray(b.T).view("<u2").reshape(n).astype(np.uint16, copy=False)
 
 
 def _compress(codes: NDArray[np.uint16], codec: Codec, level: int) -> bytes:
@@ -373,6 +381,8 @@ def _compress(codes: NDArray[np.uint16], codec: Codec, level: int) -> bytes:
         return zc.compress(flat.astype("<u2").tobytes())
     if codec is Codec.U8_ZSTD:
         return zc.compress(flat.astype(np.uint8).tobytes())
+    if codec is Codec.PLANES_ZSTD:
+        return zc.compress(_planes(flat.ravel()))
     if codec is Codec.DELTA_ZSTD:
         delta = np.empty_like(flat)
         delta[:, 0] = flat[:, 0]
@@ -401,7 +411,7 @@ def _decompress(payload: bytes, h: MapHeader) -> NDArray[np.uint16]:
         if len(payload) != 2 * n:
             raise MapCodecError(f"RAW payload of {len(payload)} bytes for a {h.height}x{h.width} map")
         return np.frombuffer(payload, dtype="<u2").astype(np.uint16).reshape(h.height, h.width)
-    expected = {Codec.ZSTD: 2 * n, Codec.DELTA_ZSTD: 2 * n, Codec.U8_ZSTD: n}.get(h.codec)
+    expected = {Codec.ZSTD: 2 * n, Codec.DELTA_ZSTD: 2 * n, Codec.PLANES_ZSTD: 2 * n, Codec.U8_ZSTD: n}.get(h.codec)
     # RVL: at most n + 1 runs of 4 bytes, a count, and 2 bytes per valid pixel
     limit = expected if expected is not None else 4 + 4 * (n + 1) + 2 * n
     raw = _zstd_decompress(payload, limit, exact=expected is not None)
@@ -409,6 +419,8 @@ def _decompress(payload: bytes, h: MapHeader) -> NDArray[np.uint16]:
         return np.frombuffer(raw, dtype="<u2").astype(np.uint16).reshape(h.height, h.width)
     if h.codec is Codec.U8_ZSTD:
         return np.frombuffer(raw, dtype=np.uint8).astype(np.uint16).reshape(h.height, h.width)
+    if h.codec is Codec.PLANES_ZSTD:
+        return _unplanes(raw, n).reshape(h.height, h.width)
     if h.codec is Codec.DELTA_ZSTD:
         delta = _unzigzag(_unplanes(raw, n)).reshape(h.height, h.width)
         return np.cumsum(delta, axis=1, dtype=np.uint16)

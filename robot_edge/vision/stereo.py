@@ -1,0 +1,174 @@
+"""Rectification and disparity (Sec. V-D): maps computed once, StereoBM / StereoSGBM per frame.
+
+As in OpenCV's samples/cpp/stereo_calib.cpp, :class:`Rectifier` calls ``initUndistortRectifyMap`` once per
+image size (fixed-point CV_16SC2 maps, the fastest form for ``remap``) and only ``remap`` runs per frame.
+:class:`DisparityMatcher` wraps the matchers; every mode returns OpenCV's fixed-point CV_16S disparity of the
+left image (16 per pixel, invalid pixels below ``16 * min_disparity``), which is what the map codec carries.
+"""
+
+from __future__ import annotations
+
+from typing import Final
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from robot_edge.vision.calibration import StereoCalibration
+from robot_edge.vision.config import SGBM_MODES, VisionConfig
+
+Image = NDArray[np.uint8]
+Disparity = NDArray[np.int16]
+
+DISPARITY_SCALE: Final = 16
+"""OpenCV's fixed-point disparity has 4 fractional bits: stored value = 16 x disparity in px."""
+
+
+def to_grey(image: Image) -> Image:
+    """A uint8 grey image from a grey or BGR one (the matchers work on one channel)."""
+    if image.ndim == 2:
+        return image
+    if image.shape[2] == 1:
+        return image[:, :, 0]
+    return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+
+
+class Rectifier:
+    """Undistort and rectify both eyes with maps computed once from a :class:`StereoCalibration`.
+
+    An ideal calibration (no distortion, identity rectification, as the simulation and the nominal camera
+    have) needs no remapping: :attr:`identity` is then true and :meth:`rectify` returns its inputs.
+    """
+
+    def __init__(self, calibration: StereoCalibration) -> None:
+        self.calibration = calibration
+        c = calibration
+        self.identity = bool(
+            not np.any(c.D1)
+            and not np.any(c.D2)
+            and np.allclose(c.R1, np.eye(3))
+            and np.allclose(c.R2, np.eye(3))
+            and np.allclose(c.P1[:, :3], c.K1)
+            and np.allclose(c.P2[:, :3], c.K2)
+        )
+        self._maps: tuple[tuple[NDArray[np.int16], NDArray[np.uint16]], ...] = ()
+        if not self.identity:
+            size = c.image_size
+            self._maps = tuple(
+                cv2.initUndistortRectifyMap(k, d, r, p, size, cv2.CV_16SC2)
+                for k, d, r, p in ((c.K1, c.D1, c.R1, c.P1), (c.K2, c.D2, c.R2, c.P2))
+            )
+
+    def rectify(self, left: Image, right: Image) -> tuple[Image, Image]:
+        """Rectified (left, right); both must be of the calibration's size (ValueError otherwise)."""
+        expected = (self.calibration.image_height, self.calibration.image_width)
+        if left.shape[:2] != expected or right.shape[:2] != expected:
+            raise ValueError(f"eye images {left.shape[:2]} / {right.shape[:2]} do not match the calibration {expected}")
+        if self.identity:
+            return left, right
+        (m1l, m2l), (m1r, m2r) = self._maps
+        return (
+            cv2.remap(left, m1l, m2l, cv2.INTER_LINEAR),
+            cv2.remap(right, m1r, m2r, cv2.INTER_LINEAR),
+        )
+
+
+class DisparityMatcher:
+    """Left-eye disparity of a rectified grey pair, by the configured matcher.
+
+    - ``bm``: StereoBM, block size 21 by default (the paper's choice, Sec. V-D).
+    - ``sgbm``: StereoSGBM (``sgbm_mode``, 3-way by default): denser and smoother, slower.
+    - ``bm_dense``: StereoBM, then its holes filled (:func:`fill_holes`): first from a half-resolution StereoBM
+      (a half-size block covers twice the scene, so it matches on weaker texture), then row by row between
+      the two valid neighbours of each short gap, with the farther of the two (an unmatched gap next to an
+      occluding edge is background). Beyond the paper: plain surfaces bounded by matched edges get a value.
+    """
+
+    def __init__(self, config: VisionConfig) -> None:
+        self.config = config
+        self.mode = config.matcher
+        self._bm = self._make_bm(config.block_size, config.num_disparities, config.min_disparity)
+        self._coarse: cv2.StereoBM | None = None
+        if self.mode == "bm_dense":
+            half_block = max(5, (config.block_size // 2) | 1)
+            half_disp = max(16, (config.num_disparities // 2 + 15) // 16 * 16)
+            self._coarse = self._make_bm(half_block, half_disp, config.min_disparity // 2)
+        self._sgbm: cv2.StereoSGBM | None = None
+        if self.mode == "sgbm":
+            bs = config.sgbm_block_size
+            self._sgbm = cv2.StereoSGBM_create(
+                minDisparity=config.min_disparity,
+                numDisparities=config.num_disparities,
+                blockSize=bs,
+                P1=8 * bs * bs,  # OpenCV's recommended smoothness penalties for one channel
+                P2=32 * bs * bs,
+                disp12MaxDiff=config.disp12_max_diff,
+                preFilterCap=config.prefilter_cap,
+                uniquenessRatio=config.uniqueness_ratio,
+                speckleWindowSize=config.speckle_window_size,
+                speckleRange=config.speckle_range * DISPARITY_SCALE,  # SGBM, unlike BM, does not multiply by 16
+                mode=SGBM_MODES[config.sgbm_mode],
+            )
+
+    def _make_bm(self, block: int, num: int, min_disparity: int) -> cv2.StereoBM:
+        c = self.config
+        bm = cv2.StereoBM_create(numDisparities=num, blockSize=block)
+        bm.setMinDisparity(min_disparity)
+        bm.setPreFilterCap(c.prefilter_cap)
+        bm.setTextureThreshold(c.texture_threshold)
+        bm.setUniquenessRatio(c.uniqueness_ratio)
+        bm.setSpeckleWindowSize(c.speckle_window_size)
+        bm.setSpeckleRange(c.speckle_range)
+        bm.setDisp12MaxDiff(c.disp12_max_diff)
+        return bm
+
+    @property
+    def invalid_value(self) -> int:
+        """The value OpenCV writes for unmatched pixels: 16 (min_disparity - 1)."""
+        return DISPARITY_SCALE * (self.config.min_disparity - 1)
+
+    def compute(self, left: Image, right: Image) -> Disparity:
+        """CV_16S disparity of ``left`` (1/16 px); invalid pixels hold :attr:`invalid_value`."""
+        if left.ndim != 2 or right.ndim != 2 or left.shape != right.shape:
+            raise ValueError(f"need two grey images of one size, got {left.shape} and {right.shape}")
+        if self._sgbm is not None:
+            disparity: Disparity = self._sgbm.compute(left, right)
+            return disparity
+        disparity = self._bm.compute(left, right)
+        if self._coarse is not None:
+            coarse = self._coarse.compute(
+                cv2.resize(left, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA),
+                cv2.resize(right, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA),
+            )
+            disparity = fill_holes(disparity, coarse, self.config.min_disparity, self.config.dense_max_gap)
+        return disparity
+
+
+def fill_holes(fine: Disparity, coarse: Disparity | None, min_disparity: int, max_gap: int) -> Disparity:
+    """Fill invalid pixels of a full-resolution disparity: from a half-resolution map (its values doubled,
+    since disparity scales with the image) where given, then row-wise between valid neighbours.
+
+    A row gap of at most ``max_gap`` invalid pixels with valid pixels on both sides takes the smaller (farther)
+    of the two; gaps touching the image border stay invalid, since nothing bounds them.
+    """
+    lo = DISPARITY_SCALE * min_disparity
+    out = fine.copy()
+    if coarse is not None:
+        up = cv2.resize(coarse, (fine.shape[1], fine.shape[0]), interpolation=cv2.INTER_NEAREST)
+        coarse_valid = up >= DISPARITY_SCALE * (min_disparity // 2)
+        up2 = np.clip(up.astype(np.int32) * 2, -32768, 32767).astype(np.int16)
+        take = (out < lo) & coarse_valid & (up2 >= lo)
+        out[take] = up2[take]
+    valid = out >= lo
+    h, w = out.shape
+    cols = np.arange(w, dtype=np.int32)
+    # index of the last valid pixel at or left of each pixel, and of the first at or right of it
+    left_idx = np.maximum.accumulate(np.where(valid, cols, -1), axis=1)
+    right_idx = np.minimum.accumulate(np.where(valid, cols, w)[:, ::-1], axis=1)[:, ::-1]
+    hole = ~valid & (left_idx >= 0) & (right_idx < w) & (right_idx - left_idx - 1 <= max_gap)
+    if np.any(hole):
+        rows = np.broadcast_to(np.arange(h)[:, None], (h, w))
+        lv = out[rows[hole], left_idx[hole]]
+        rv = out[rows[hole], right_idx[hole]]
+        out[hole] = np.minimum(lv, rv)
+    return out
