@@ -1,0 +1,1007 @@
+"""Recording of a robot's Zenoh traffic to MCAP, and reading it back (``tetra record``, ``--record``).
+
+A :class:`Recorder` subscribes to everything under ``tetra/<robot>/**`` (intents, state, disparity maps,
+the simulation's ground-truth pose, anything added later) and to the robot's liveliness tokens. Its
+Zenoh callback only stamps the sample and appends it to a bounded queue; a writer thread decodes,
+converts and writes. When the queue is full, samples are dropped and counted: recording never holds up
+the Zenoh threads, and so never the edge's control loop (docs/recording.md, bench/bench_recording.py).
+
+File layout (MCAP, https://mcap.dev; opens in Foxglove and the ``mcap`` CLI):
+
+- One channel per Zenoh key, topic = the key. Messages are JSON with a JSON Schema channel.
+- ``cmd/intent`` and ``state`` are validated with common/protocol.py's decoders and written as the wire
+  map in JSON (schema ``tetra.Intent`` / ``tetra.RobotState``). The wire bytes are restored exactly by
+  msgpack-encoding the JSON again; the recorder checks that this round trip is exact before it relies on
+  it, else the message goes to the raw channel.
+- ``disparity`` maps are kept as their exact wire bytes (base64 in field ``payload``) with the codec header
+  (common/mapcodec.py) decoded to JSON beside them (schema ``tetra.DisparityMap``): cheap (no
+  decompression, no image encoding on the robot), exact for replay, and the header (nearest obstacle,
+  valid fraction, sequence, capture time) is plottable in Foxglove. docs/recording.md gives the measured
+  alternative (a foxglove.CompressedImage PNG per map) and why it is not the default.
+- Any other msgpack map (``sim/pose``, future keys) is written as JSON (schema inferred loosely).
+- Messages that fail validation, or do not convert to JSON exactly, are kept byte for byte on a channel
+  with topic ``<key>#raw`` (schema ``tetra.RawMessage``: reason, error, base64 payload). Nothing on the
+  robot's keys is lost because it is malformed: that is exactly what one wants to look at afterwards.
+- Liveliness changes of ``tetra/<robot>/alive/**`` go to topic ``<key>`` as ``{"alive": bool}``.
+
+Log times are nanoseconds on the wall clock read once at start and advanced by the monotonic clock, so
+they never go backwards (an NTP step cannot reorder a recording) and still read as dates in Foxglove.
+
+Crash safety: chunks are closed every ``chunk_size`` bytes or ``flush_interval`` seconds, whichever comes
+first, flushed to the OS and (by default) fsynced, so a recording cut off by kill -9, power loss or a full
+disk reads back up to its last complete chunk with :func:`read_recording` (which reads the data section
+sequentially and stops at the first incomplete or corrupt record). A full disk (ENOSPC) or any other
+write error stops the recording, is reported in :meth:`Recorder.status` and the log, and never raises
+into the edge.
+
+The ``mcap`` library is imported only when a recording is opened (it is the optional ``record`` extra).
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import dataclasses
+import errno
+import json
+import logging
+import math
+import os
+import signal
+import struct
+import sys
+import threading
+import time
+import zlib
+from collections import deque
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any, BinaryIO, Final
+
+import msgpack
+
+from common import keys, protocol
+
+log = logging.getLogger("tetra.record")
+
+PROFILE: Final = "tetra"
+"""MCAP header profile."""
+FORMAT_VERSION: Final = 1
+"""Version of this file layout, in the ``tetra.recording`` metadata record."""
+
+DEFAULT_CHUNK_SIZE: Final = 256 * 1024
+"""bytes. Uncompressed size at which a chunk is closed (see docs/recording.md for the choice)."""
+DEFAULT_FLUSH_INTERVAL: Final = 1.0
+"""s. Longest time a message stays in an open chunk: the most a kill -9 can lose."""
+DEFAULT_QUEUE_BYTES: Final = 32 * 1024 * 1024
+"""bytes. Bound of the callback -> writer queue (about 30 s of 60 maps/s at 15 kB)."""
+DEFAULT_QUEUE_ITEMS: Final = 20000
+"""messages. Bound of the same queue in messages."""
+_BURST: Final = 0.0005
+"""s. The writer yields the GIL (a short real sleep) after this much continuous work, so a control
+thread that wakes up never waits a whole interpreter switch interval (5 ms) for it."""
+_YIELD: Final = 0.0001
+"""s. Length of that yield."""
+
+# Message kinds: how a channel's JSON turns back into wire bytes.
+KIND_INTENT: Final = "intent"
+KIND_STATE: Final = "state"
+KIND_MAP: Final = "map"
+KIND_MSGPACK: Final = "msgpack"
+KIND_RAW: Final = "raw"
+KIND_LIVELINESS: Final = "liveliness"
+_JSON_KINDS: Final = (KIND_INTENT, KIND_STATE, KIND_MSGPACK)
+"""Kinds whose JSON message *is* the msgpack wire map."""
+_B64_KINDS: Final = (KIND_MAP, KIND_RAW)
+"""Kinds whose JSON message carries the wire bytes in base64 field ``payload``."""
+
+
+class RecordingError(RuntimeError):
+    """A recording cannot be started (path exists, not writable, bad option) or a file cannot be read."""
+
+
+# ---------------------------------------------------------------------------------------------------
+# JSON Schemas
+
+
+def _infer_schema(values: Sequence[Any]) -> dict[str, Any]:
+    """A JSON Schema that accepts every one of ``values`` (examples of the same field)."""
+    types: list[str] = []
+    objects = [v for v in values if isinstance(v, dict)]
+    arrays = [v for v in values if isinstance(v, list)]
+    for v in values:
+        name = ("null" if v is None else "boolean" if isinstance(v, bool) else "integer" if isinstance(v, int)
+                else "number" if isinstance(v, float) else "string" if isinstance(v, str)
+                else "array" if isinstance(v, list) else "object")  # fmt: skip
+        if name not in types:
+            types.append(name)
+    if "integer" in types and "number" in types:
+        types.remove("integer")
+    schema: dict[str, Any] = {"type": types[0] if len(types) == 1 else types}
+    if objects:
+        names: list[str] = []
+        for obj in objects:
+            names += [k for k in obj if k not in names]
+        props = {k: _infer_schema([o[k] for o in objects if k in o]) for k in names}
+        fixed = all(set(o) == set(objects[0]) for o in objects)
+        schema["properties"] = props
+        if fixed and names and len(objects) == len(values) - values.count(None) and props:
+            schema["required"] = names
+    if arrays:
+        items = [x for a in arrays for x in a]
+        if items:
+            schema["items"] = _infer_schema(items)
+    return schema
+
+
+def _protocol_examples() -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Wire maps of intents and states covering every optional field both empty and filled."""
+    bare_intent = protocol.Intent(seq=0, sent=0.0, console_id="c", epoch=0)
+    full_intent = dataclasses.replace(bare_intent, manoeuvre="lift", sigma_x=0.5)
+    bare_state = protocol.RobotState(robot_id="r", seq=0, time=0.0, pressures=(0.5,) * 12)
+    full_state = dataclasses.replace(
+        bare_state,
+        pose=protocol.PoseStatus(top_limb=1, suggested_orientation=0),
+        safety=protocol.SafetyStatus(intent_age=0.1, estop_source="edge", lease_holder="c", notice="n"),
+        intent=protocol.IntentEcho(seq=1, epoch=2, sent=3.0, console_id="c"),
+        rejected={"stale": 1},
+        devices=protocol.DeviceStatus(regulator="sim", camera={"fps": 60.0}, vision={"fps": 60.0}),
+        errors=("e",),
+    )
+    intents = [protocol.intent_to_dict(bare_intent), protocol.intent_to_dict(full_intent)]
+    states = [protocol.state_to_dict(bare_state), protocol.state_to_dict(full_state)]
+    return intents, states
+
+
+def _titled(schema: dict[str, Any], title: str, description: str) -> bytes:
+    body = {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title,
+            "description": description, **schema}
+    return json.dumps(body, indent=1).encode()
+
+
+def json_schemas() -> dict[str, bytes]:
+    """Schema name -> JSON Schema document (bytes) for every channel kind this module writes.
+
+    The protocol schemas are inferred from the wire maps that common/protocol.py itself produces, so
+    they cannot drift from it; field meanings and units are in docs/protocol.md.
+    """
+    intents, states = _protocol_examples()
+    b64 = {"type": "string", "contentEncoding": "base64"}
+    header_schema = {"type": ["object", "null"], "description": "common/mapcodec.py MapHeader; NaN as null"}
+    return {
+        "tetra.Intent": _titled(_infer_schema(intents), "tetra.Intent",
+                                "Operator intent, console -> edge (common/protocol.py Intent; docs/protocol.md)"),
+        "tetra.RobotState": _titled(_infer_schema(states), "tetra.RobotState",
+                                    "Robot state, edge -> consoles (common/protocol.py RobotState)"),
+        "tetra.DisparityMap": _titled(
+            {"type": "object", "required": ["size", "payload"],
+             "properties": {"header": header_schema, "header_error": {"type": ["string", "null"]},
+                            "size": {"type": "integer"}, "payload": b64}},
+            "tetra.DisparityMap", "Disparity map: exact wire bytes (payload) and the decoded codec header"),
+        "tetra.Message": _titled({"type": "object"}, "tetra.Message",
+                                 "A msgpack map on a robot key without a published schema, as JSON"),
+        "tetra.RawMessage": _titled(
+            {"type": "object", "required": ["reason", "size", "payload"],
+             "properties": {"reason": {"type": "string"}, "error": {"type": ["string", "null"]},
+                            "size": {"type": "integer"}, "payload": b64}},
+            "tetra.RawMessage", "A message kept byte for byte because it failed validation or JSON conversion"),
+        "tetra.Liveliness": _titled(
+            {"type": "object", "required": ["alive"], "properties": {"alive": {"type": "boolean"}}},
+            "tetra.Liveliness", "A liveliness token appeared (true) or went away (false)"),
+    }
+
+
+_SCHEMA_OF_KIND: Final = {KIND_INTENT: "tetra.Intent", KIND_STATE: "tetra.RobotState", KIND_MAP: "tetra.DisparityMap",
+                          KIND_MSGPACK: "tetra.Message", KIND_RAW: "tetra.RawMessage",
+                          KIND_LIVELINESS: "tetra.Liveliness"}
+
+
+# ---------------------------------------------------------------------------------------------------
+# conversion of one sample
+
+
+def _b64(data: bytes) -> str:
+    return base64.b64encode(data).decode("ascii")
+
+
+def _dumps(obj: Any) -> bytes:
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+
+
+def _finite_or_none(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+def map_header_json(payload: bytes) -> dict[str, Any]:
+    """The codec header of a disparity-map message as a JSON-ready dict (NaN -> None).
+
+    Reads only the fixed header (common/mapcodec.py HEADER_FORMAT) and checks magic, version, payload length
+    and CRC-32; it does not decompress the pixels (the console's decoder validates those). Raises
+    ValueError for a message that is not a complete map.
+    """
+    from common import mapcodec
+
+    if len(payload) < mapcodec.HEADER_SIZE:
+        raise ValueError(f"{len(payload)} bytes is shorter than the {mapcodec.HEADER_SIZE}-byte map header")
+    (magic, version, codec, scale, downsample, flags, height, width, sequence, capture_time, focal_px,
+     baseline_m, min_disparity, num_disparities, nearest_m, nearest_x, nearest_y, valid_fraction, length,
+     crc) = struct.unpack_from(mapcodec.HEADER_FORMAT, payload, 0)  # fmt: skip
+    if magic != mapcodec.MAGIC:
+        raise ValueError(f"magic {magic!r} is not {mapcodec.MAGIC!r}")
+    if version != mapcodec.VERSION:
+        raise ValueError(f"map version {version}, expected {mapcodec.VERSION}")
+    body = payload[mapcodec.HEADER_SIZE:]
+    if len(body) != length:
+        raise ValueError(f"payload of {len(body)} bytes, header says {length}")
+    if zlib.crc32(body) != crc:
+        raise ValueError("payload CRC-32 mismatch")
+    try:
+        codec_name = mapcodec.Codec(codec).name
+    except ValueError:
+        codec_name = str(codec)
+    return {
+        "sequence": sequence, "capture_time": _finite_or_none(capture_time), "height": height, "width": width,
+        "codec": codec_name, "scale": scale, "downsample": downsample, "flags": flags,
+        "focal_px": _finite_or_none(focal_px), "baseline_m": _finite_or_none(baseline_m),
+        "min_disparity": min_disparity, "num_disparities": num_disparities,
+        "nearest_m": _finite_or_none(nearest_m), "nearest_x": _finite_or_none(nearest_x),
+        "nearest_y": _finite_or_none(nearest_y), "valid_fraction": _finite_or_none(valid_fraction),
+        "payload_bytes": length,
+    }  # fmt: skip
+
+
+def kind_of_key(key: str, robot_id: str) -> str:
+    """The message kind recorded for a Zenoh key under ``tetra/<robot_id>/``."""
+    if key == keys.intent(robot_id):
+        return KIND_INTENT
+    if key == keys.state(robot_id):
+        return KIND_STATE
+    if key == keys.disparity(robot_id):
+        return KIND_MAP
+    return KIND_MSGPACK
+
+
+def _raw(reason: str, error: str | None, payload: bytes) -> tuple[str, bytes]:
+    return KIND_RAW, _dumps({"reason": reason, "error": error, "size": len(payload), "payload": _b64(payload)})
+
+
+def convert(kind: str, payload: bytes) -> tuple[str, bytes]:
+    """One sample -> (kind actually written, JSON bytes). Never raises for bad payloads: they become raw."""
+    if kind == KIND_MAP:
+        try:
+            header: dict[str, Any] | None = map_header_json(payload)
+            error = None
+        except (ValueError, struct.error) as exc:
+            header, error = None, str(exc)
+        return KIND_MAP, _dumps({"header": header, "header_error": error, "size": len(payload),
+                                 "payload": _b64(payload)})
+    try:
+        if kind == KIND_INTENT:
+            protocol.decode_intent(payload)
+        elif kind == KIND_STATE:
+            protocol.decode_state(payload)
+    except protocol.ProtocolError as exc:
+        return _raw(exc.reason.value, exc.detail, payload)
+    try:
+        obj = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+    except Exception as exc:  # msgpack raises several unrelated types; all mean "not msgpack"
+        return _raw("undecodable", f"{type(exc).__name__}: {exc}", payload)
+    if not isinstance(obj, dict):
+        return _raw("not_a_map", f"top level is {type(obj).__name__}", payload)
+    try:
+        text = _dumps(obj)
+    except (TypeError, ValueError) as exc:  # bytes, NaN, non-string keys: JSON cannot carry them exactly
+        return _raw("not_json", str(exc), payload)
+    # The replay re-encodes the JSON; only rely on that if it gives back these very bytes.
+    if msgpack.packb(json.loads(text), use_bin_type=True) != payload:
+        return _raw("inexact", "msgpack re-encoding of the JSON differs from the wire bytes", payload)
+    return kind, text
+
+
+def restore_payload(kind: str, data: bytes) -> bytes:
+    """The wire bytes of a recorded message from its JSON (inverse of :func:`convert`)."""
+    obj = json.loads(data)
+    if kind in _JSON_KINDS:
+        return bytes(msgpack.packb(obj, use_bin_type=True))
+    if kind in _B64_KINDS:
+        return base64.b64decode(obj["payload"], validate=True)
+    if kind == KIND_LIVELINESS:
+        return b""
+    raise RecordingError(f"unknown message kind {kind!r}")
+
+
+# ---------------------------------------------------------------------------------------------------
+# the recorder
+
+
+class _Clock:
+    """ns since the Unix epoch: the wall clock read once, then advanced by the monotonic clock."""
+
+    def __init__(self) -> None:
+        self._wall0 = time.time_ns()
+        self._mono0 = time.monotonic_ns()
+
+    def __call__(self) -> int:
+        return self._wall0 + (time.monotonic_ns() - self._mono0)
+
+
+@dataclass
+class _Counters:
+    received: int = 0
+    written: int = 0
+    dropped: int = 0
+    """Dropped because the queue was full."""
+    lost: int = 0
+    """Accepted into the queue but never written (after a write error, or not drained at close)."""
+    raw: int = 0
+    """Written to a raw channel (invalid or not exactly JSON-convertible)."""
+    flushes: int = 0
+    by_kind: dict[str, int] = field(default_factory=dict)
+
+
+_Item = tuple[int, str, str, bytes]
+"""(log time ns, kind, key, payload)."""
+
+
+class Recorder:
+    """Records every message on ``tetra/<robot_id>/**`` to an MCAP file.
+
+    Use from the edge or the console (the one-line hook; docs/recording.md)::
+
+        recorder = Recorder(path, robot_id).start(session)   # session: an open zenoh.Session
+        ...
+        recorder.close()                                     # or: with Recorder(...).start(s): ...
+
+    ``output`` is a path (refused if it exists, unless ``overwrite``) or an open binary stream (tests).
+    :meth:`offer` is the callback body and may be called directly to record without Zenoh. Nothing here
+    raises into the caller after :meth:`start`: write errors (a full disk) stop the recording and show in
+    :meth:`status`.
+    """
+
+    def __init__(
+        self,
+        output: str | os.PathLike[str] | BinaryIO,
+        robot_id: str,
+        *,
+        overwrite: bool = False,
+        chunk_size: int = DEFAULT_CHUNK_SIZE,
+        flush_interval: float = DEFAULT_FLUSH_INTERVAL,
+        fsync: bool = True,
+        queue_bytes: int = DEFAULT_QUEUE_BYTES,
+        queue_items: int = DEFAULT_QUEUE_ITEMS,
+        compression: str = "zstd",
+        metadata: Mapping[str, str] | None = None,
+    ) -> None:
+        self.robot_id = keys.check_robot_id(robot_id)
+        if not 1024 <= chunk_size <= 64 * 1024 * 1024:
+            raise RecordingError(f"chunk_size = {chunk_size}: allowed range is [1024, 67108864] bytes")
+        if not (math.isfinite(flush_interval) and 0.01 <= flush_interval <= 60.0):
+            raise RecordingError(f"flush_interval = {flush_interval}: allowed range is [0.01, 60] s")
+        if queue_bytes < 1024 or queue_items < 1:
+            raise RecordingError(f"queue bounds {queue_bytes} bytes / {queue_items} items are too small")
+        if compression not in ("zstd", "lz4", "none"):
+            raise RecordingError(f"compression = {compression!r}: allowed values are zstd, lz4, none")
+        self._output = output
+        self._overwrite = overwrite
+        self._chunk_size = chunk_size
+        self._flush_interval = flush_interval
+        self._fsync = fsync
+        self._queue_bytes_max = queue_bytes
+        self._queue_items_max = queue_items
+        self._compression = compression
+        self._metadata = dict(metadata or {})
+        self.path: str | None = None if hasattr(output, "write") else os.fspath(output)  # type: ignore[arg-type]
+
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._queue: deque[_Item] = deque()
+        self._queued_bytes = 0
+        self._clock = _Clock()
+        self.counters = _Counters()
+        self._error: str | None = None
+        self._disk_full = False
+        self._closing = False
+        self._accepting = False
+        self._thread: threading.Thread | None = None
+        self._stream: IO[bytes] | None = None
+        self._owns_stream = False
+        self._writer: Any = None
+        self._channels: dict[tuple[str, str], int] = {}
+        self._schema_ids: dict[str, int] = {}
+        self._subscribers: list[Any] = []
+        self._session: Any = None
+        self._bytes_written = 0
+        self._started_ns = 0
+        self._callback_errors = 0
+
+    # -- life cycle ---------------------------------------------------------------------------------
+
+    def open(self) -> Recorder:
+        """Open the file, write the header, schemas and metadata, start the writer thread.
+
+        Raises :class:`RecordingError` if the file cannot be created (exists, no directory, no
+        permission) or the ``mcap`` library is missing. Call :meth:`start` instead to also subscribe.
+        """
+        if self._thread is not None:
+            return self
+        try:
+            from mcap.writer import CompressionType, Writer
+        except ImportError as exc:
+            raise RecordingError(f"recording needs the 'mcap' package (pip install 'tetra-teleop[record]'): {exc}") \
+                from None
+        if self.path is not None:
+            try:
+                self._stream = open(self.path, "wb" if self._overwrite else "xb")  # noqa: SIM115 (kept open)
+            except FileExistsError:
+                raise RecordingError(f"{self.path} exists; choose another name or pass --overwrite") from None
+            except OSError as exc:
+                raise RecordingError(f"cannot create {self.path}: {exc.strerror or exc}") from None
+            self._owns_stream = True
+        else:
+            self._stream = self._output  # type: ignore[assignment]
+        compression = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+                       "none": CompressionType.NONE}[self._compression]
+        try:
+            self._writer = Writer(self._stream, chunk_size=self._chunk_size, compression=compression,
+                                  enable_crcs=True)
+            self._writer.start(profile=PROFILE, library=f"tetra-teleop recorder {FORMAT_VERSION}")
+            for name, data in json_schemas().items():
+                self._schema_ids[name] = self._writer.register_schema(name=name, encoding="jsonschema", data=data)
+            self._started_ns = self._clock()
+            meta = {"format_version": str(FORMAT_VERSION), "robot_id": self.robot_id,
+                    "started_ns": str(self._started_ns),
+                    "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(self._started_ns / 1e9)),
+                    "clock": "log_time: ns since the Unix epoch, wall clock at start advanced by the monotonic clock",
+                    "host": os.uname().nodename, "protocol_schema": str(protocol.SCHEMA_VERSION),
+                    "chunk_size": str(self._chunk_size), "flush_interval": str(self._flush_interval)}
+            meta.update({str(k): str(v) for k, v in self._metadata.items()})
+            self._writer.add_metadata("tetra.recording", meta)
+            self._writer.flush()
+        except OSError as exc:
+            self._close_stream()
+            raise RecordingError(f"cannot write {self.path or 'the stream'}: {exc.strerror or exc}") from None
+        self._accepting = True
+        self._thread = threading.Thread(target=self._run, name="tetra-recorder", daemon=True)
+        self._thread.start()
+        log.info("recording %s to %s", keys.robot_prefix(self.robot_id), self.path or "a stream")
+        return self
+
+    def start(self, session: Any) -> Recorder:
+        """:meth:`open`, then subscribe to the robot's keys and liveliness tokens on ``session``.
+
+        The session stays the caller's: :meth:`close` undeclares the subscribers but does not close it.
+        """
+        self.open()
+        self._session = session
+        prefix = keys.robot_prefix(self.robot_id)
+        try:
+            self._subscribers.append(session.declare_subscriber(f"{prefix}/**", self._on_sample))
+            self._subscribers.append(session.liveliness().declare_subscriber(
+                f"{prefix}/alive/**", self._on_liveliness, history=True))
+        except Exception as exc:  # a closed session or a refused key: report, keep the file valid
+            self.close()
+            raise RecordingError(f"cannot subscribe to {prefix}/**: {exc}") from exc
+        # The robot's info and configuration, for the report's title and for replay's queryables; asked
+        # from the writer thread so that start() never waits on the network.
+        return self
+
+    def close(self, timeout: float = 10.0) -> dict[str, Any]:
+        """Stop receiving, write what is queued, finish the file (summary, footer) and close it.
+
+        Returns :meth:`status`. Safe to call twice and after a write error.
+        """
+        for sub in self._subscribers:
+            try:
+                sub.undeclare()
+            except Exception as exc:  # the session may already be closed; the file matters more
+                log.debug("undeclare failed: %s", exc)
+        self._subscribers.clear()
+        self._accepting = False
+        self._closing = True
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            if self._thread.is_alive():
+                log.error("recorder writer did not finish within %.1f s; the file keeps its complete chunks",
+                          timeout)
+        return self.status()
+
+    def __enter__(self) -> Recorder:
+        return self.open()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- producer side (Zenoh threads) ---------------------------------------------------------------
+
+    def offer(self, key: str, payload: bytes, kind: str | None = None) -> bool:
+        """Queue one message (never blocks, never raises); False if it was dropped (queue full or stopped)."""
+        if kind is None:
+            kind = kind_of_key(key, self.robot_id)
+        with self._lock:
+            self.counters.received += 1
+            if not self._accepting:
+                self.counters.dropped += 1
+                return False
+            if (len(self._queue) >= self._queue_items_max
+                    or self._queued_bytes + len(payload) > self._queue_bytes_max):
+                self.counters.dropped += 1
+                return False
+            # The stamp is taken under the lock so queue order and log-time order are the same.
+            self._queue.append((self._clock(), kind, key, payload))
+            self._queued_bytes += len(payload)
+        self._wake.set()
+        return True
+
+    def _on_sample(self, sample: Any) -> None:
+        try:
+            if str(sample.kind) == "SampleKind.DELETE":
+                return
+            self.offer(str(sample.key_expr), sample.payload.to_bytes())
+        except Exception:  # Zenoh swallows callback exceptions: count them instead
+            self._callback_errors += 1
+
+    def _on_liveliness(self, sample: Any) -> None:
+        try:
+            alive = str(sample.kind) != "SampleKind.DELETE"
+            self.offer(str(sample.key_expr), b"\x01" if alive else b"\x00", KIND_LIVELINESS)
+        except Exception:
+            self._callback_errors += 1
+
+    # -- writer thread --------------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        last_flush = time.monotonic()
+        if self._session is not None:
+            self._record_queries()
+        while True:
+            self._wake.wait(timeout=max(0.0, self._flush_interval - (time.monotonic() - last_flush)))
+            self._wake.clear()
+            burst = time.perf_counter()
+            while True:
+                with self._lock:
+                    item = self._queue.popleft() if self._queue else None
+                    if item is not None:
+                        self._queued_bytes -= len(item[3])
+                if item is None:
+                    break
+                self._write(item)
+                if time.perf_counter() - burst > _BURST:
+                    time.sleep(_YIELD)
+                    burst = time.perf_counter()
+            now = time.monotonic()
+            if self._closing:
+                break
+            if now - last_flush >= self._flush_interval:
+                self._flush()
+                last_flush = now
+        self._finish()
+
+    def _record_queries(self) -> None:
+        """Store the robot's info and config replies as metadata (best effort, 1 s each)."""
+        for name, selector in (("tetra.info", keys.info_query(self.robot_id)),
+                               ("tetra.config", keys.config_query(self.robot_id))):
+            try:
+                for reply in self._session.get(selector, timeout=1.0):
+                    ok = getattr(reply, "ok", None)
+                    if ok is None:
+                        continue
+                    payload = ok.payload.to_bytes()
+                    self._metadata_record(name, {"key": str(ok.key_expr), "payload": _b64(payload),
+                                                 "json": _json_or_empty(payload)})
+                    break
+            except Exception as exc:  # no edge yet, or a closed session: the recording goes on
+                log.debug("query %s failed: %s", selector, exc)
+
+    def _metadata_record(self, name: str, data: dict[str, str]) -> None:
+        if self._error is not None:
+            return
+        try:
+            self._writer.add_metadata(name, data)
+        except OSError as exc:
+            self._fail(exc)
+
+    def _channel(self, kind: str, key: str) -> int:
+        ident = self._channels.get((kind, key))
+        if ident is None:
+            topic = f"{key}#raw" if kind == KIND_RAW else key
+            ident = self._writer.register_channel(
+                topic=topic, message_encoding="json", schema_id=self._schema_ids[_SCHEMA_OF_KIND[kind]],
+                metadata={"key": key, "kind": kind})
+            self._channels[(kind, key)] = ident
+        return int(ident)
+
+    def _write(self, item: _Item) -> None:
+        log_time, kind, key, payload = item
+        if self._error is not None:
+            self.counters.lost += 1
+            return
+        if kind == KIND_LIVELINESS:
+            written_kind, data = kind, _dumps({"alive": payload == b"\x01"})
+        else:
+            written_kind, data = convert(kind, payload)
+        try:
+            channel = self._channel(written_kind, key)
+            self._writer.add_message(channel_id=channel, log_time=log_time, publish_time=log_time, data=data,
+                                     sequence=self.counters.written & 0xFFFFFFFF)
+        except OSError as exc:
+            self.counters.lost += 1
+            self._fail(exc)
+            return
+        self.counters.written += 1
+        self.counters.by_kind[written_kind] = self.counters.by_kind.get(written_kind, 0) + 1
+        if written_kind == KIND_RAW:
+            self.counters.raw += 1
+        self._bytes_written += len(data)
+
+    def _flush(self) -> None:
+        if self._error is not None:
+            return
+        try:
+            self._writer.flush()
+            if self._fsync and self._stream is not None:
+                try:
+                    os.fsync(self._stream.fileno())
+                except (AttributeError, OSError, ValueError) as exc:
+                    if isinstance(exc, OSError) and exc.errno == errno.ENOSPC:
+                        raise
+                    # streams without a file descriptor (tests, pipes): nothing to sync
+            self.counters.flushes += 1
+        except OSError as exc:
+            self._fail(exc)
+
+    def _fail(self, exc: OSError) -> None:
+        self._disk_full = exc.errno == errno.ENOSPC
+        self._error = f"{'disk full' if self._disk_full else 'write error'}: {exc.strerror or exc}"
+        log.error("recording to %s stopped: %s (the file keeps its complete chunks)", self.path or "stream",
+                  self._error)
+        with self._lock:
+            # Nothing more can be written; keep accepting calls (cheaply) but count what is lost.
+            self.counters.lost += len(self._queue)
+            self._queue.clear()
+            self._queued_bytes = 0
+            self._accepting = False
+
+    def _finish(self) -> None:
+        with self._lock:
+            self.counters.lost += len(self._queue)
+            self._queue.clear()
+            self._queued_bytes = 0
+        if self._error is None:
+            try:
+                self._writer.add_metadata("tetra.recording.end", {
+                    "stopped_ns": str(self._clock()), "received": str(self.counters.received),
+                    "written": str(self.counters.written), "dropped": str(self.counters.dropped),
+                    "callback_errors": str(self._callback_errors)})
+                self._writer.finish()
+                self._stream.flush()  # type: ignore[union-attr]
+                if self._fsync and self._owns_stream:
+                    os.fsync(self._stream.fileno())  # type: ignore[union-attr]
+            except OSError as exc:
+                self._fail(exc)
+        self._close_stream()
+        log.info("recording closed: %d messages written, %d dropped, %d lost%s", self.counters.written,
+                 self.counters.dropped, self.counters.lost, f" ({self._error})" if self._error else "")
+
+    def _close_stream(self) -> None:
+        if self._owns_stream and self._stream is not None:
+            try:
+                self._stream.close()
+            except OSError as exc:  # the final flush of a full disk fails again: already reported
+                log.debug("close: %s", exc)
+        self._stream = None
+
+    # -- status ---------------------------------------------------------------------------------------
+
+    def status(self) -> dict[str, Any]:
+        """Scalars for logs, the edge's state and tests: counts, queue fill, bytes and the error if any."""
+        c = self.counters
+        return {
+            "path": self.path, "recording": self._accepting, "received": c.received, "written": c.written,
+            "dropped": c.dropped, "lost": c.lost, "raw": c.raw, "flushes": c.flushes,
+            "queue": len(self._queue), "queue_bytes": self._queued_bytes, "json_bytes": self._bytes_written,
+            "callback_errors": self._callback_errors, "disk_full": self._disk_full, "error": self._error,
+        }
+
+    @property
+    def error(self) -> str | None:
+        """The error that stopped the recording, or None."""
+        return self._error
+
+
+def _json_or_empty(payload: bytes) -> str:
+    try:
+        return _dumps(msgpack.unpackb(payload, raw=False, strict_map_key=False)).decode()
+    except Exception:  # not msgpack or not JSON-able: the base64 copy is enough
+        return ""
+
+
+# ---------------------------------------------------------------------------------------------------
+# reading (replay, report, tests)
+
+
+@dataclass(frozen=True, slots=True)
+class RecordedMessage:
+    """One recorded message."""
+
+    key: str
+    """The Zenoh key it was received on."""
+    kind: str
+    """intent | state | map | msgpack | raw | liveliness."""
+    log_time: int
+    """ns since the Unix epoch (recorder's clock, see module docstring)."""
+    sequence: int
+    """Arrival order in the recording."""
+    data: bytes
+    """The JSON message as recorded."""
+
+    def payload(self) -> bytes:
+        """The exact bytes that were received on Zenoh."""
+        return restore_payload(self.kind, self.data)
+
+    def json(self) -> Any:
+        """The JSON message, parsed."""
+        return json.loads(self.data)
+
+
+@dataclass
+class RecordingSummary:
+    """What :func:`read_recording` found, filled in as it reads."""
+
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    messages: int = 0
+    chunks: int = 0
+    complete: bool = False
+    """True when the file ended with a footer (closed cleanly)."""
+    truncated_at: int | None = None
+    """Byte offset of the first incomplete or corrupt record, if any."""
+    error: str | None = None
+    """Why reading stopped early."""
+    size: int = 0
+    """bytes. File size."""
+
+
+class _Counted:
+    """A read-only stream wrapper that counts bytes, for progress and the truncation offset."""
+
+    def __init__(self, stream: IO[bytes]) -> None:
+        self._stream = stream
+        self.offset = 0
+
+    def read(self, n: int = -1) -> bytes:
+        data = self._stream.read(n)
+        self.offset += len(data)
+        return data
+
+
+def read_recording(
+    path: str | os.PathLike[str],
+    *,
+    summary: RecordingSummary | None = None,
+    start_ns: int | None = None,
+    end_ns: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Iterator[RecordedMessage]:
+    """Every message of a recording in arrival order; works on files cut off at any byte.
+
+    Reads the data section sequentially with the mcap library's stream reader, chunk by chunk, checking
+    each chunk's CRC; it stops at the first record that is incomplete or corrupt and so yields every
+    message of every complete chunk (the state of ``summary`` says where and why it stopped). Only messages
+    with ``start_ns <= log_time < end_ns`` are yielded. ``progress(done, total)`` is called in bytes.
+    """
+    from mcap.records import Channel, Chunk, Footer, Message, Metadata
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    summary = summary if summary is not None else RecordingSummary()
+    try:
+        stream = open(path, "rb")  # noqa: SIM115 (closed in finally)
+    except OSError as exc:
+        raise RecordingError(f"cannot open {os.fspath(path)}: {exc.strerror or exc}") from None
+    try:
+        summary.size = os.fstat(stream.fileno()).st_size
+        counted = _Counted(stream)
+        reader = StreamReader(counted, emit_chunks=True, validate_crcs=True, record_size_limit=1 << 30)  # type: ignore[arg-type]
+        channels: dict[int, Channel] = {}
+        sequence = 0
+        records = reader.records
+        last_good = 0
+        footer = False
+        while True:
+            try:
+                record = next(records)
+                # Channels are defined inside chunks, so every chunk is opened even when seeking.
+                inner: list[Any] = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else [record]
+            except StopIteration:
+                summary.complete = footer
+                break
+            except Exception as exc:  # any damage (short read, CRC, zstd, struct) ends the readable part
+                summary.truncated_at = last_good
+                summary.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+                break
+            last_good = counted.offset
+            if isinstance(record, Chunk):
+                summary.chunks += 1
+            if progress is not None:
+                progress(counted.offset, summary.size)
+            for rec in inner:
+                if isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                elif isinstance(rec, Message):
+                    channel = channels.get(rec.channel_id)
+                    if channel is None:
+                        continue
+                    seq = sequence
+                    sequence += 1
+                    if start_ns is not None and rec.log_time < start_ns:
+                        continue
+                    if end_ns is not None and rec.log_time >= end_ns:
+                        continue
+                    summary.messages += 1
+                    meta = channel.metadata
+                    yield RecordedMessage(key=meta.get("key", channel.topic), kind=meta.get("kind", KIND_RAW),
+                                          log_time=rec.log_time, sequence=seq, data=bytes(rec.data))
+                elif isinstance(rec, Metadata):
+                    summary.metadata[rec.name] = dict(rec.metadata)
+                elif isinstance(rec, Footer):
+                    footer = True
+        if progress is not None:
+            progress(summary.size if summary.complete else last_good, summary.size)
+    finally:
+        stream.close()
+
+
+# ---------------------------------------------------------------------------------------------------
+# a progress bar for long files (replay, report)
+
+
+class Progress:
+    """A one-line progress bar on a terminal, or a line every few seconds elsewhere (logs, CI)."""
+
+    def __init__(self, label: str, *, stream: IO[str] | None = None, enabled: bool = True,
+                 unit: str = "MB", scale: float = 1e6) -> None:
+        self._label = label
+        self._stream = stream if stream is not None else sys.stderr
+        self._enabled = enabled
+        self._tty = bool(getattr(self._stream, "isatty", lambda: False)())
+        self._unit = unit
+        self._scale = scale
+        self._last = 0.0
+        self._t0 = time.monotonic()
+        self._shown = False
+        self.extra = ""
+
+    def __call__(self, done: float, total: float) -> None:
+        """Show ``done`` of ``total`` (at most 10 times a second on a terminal, every 5 s elsewhere)."""
+        if not self._enabled:
+            return
+        now = time.monotonic()
+        if now - self._last < (0.1 if self._tty else 5.0) and done < total:
+            return
+        self._last = now
+        frac = min(1.0, done / total) if total > 0 else 1.0
+        text = (f"{self._label} {frac * 100:5.1f}% {done / self._scale:.1f}/{total / self._scale:.1f} {self._unit}"
+                f" {now - self._t0:.0f} s{(' ' + self.extra) if self.extra else ''}")
+        if self._tty:
+            width = 24
+            filled = int(frac * width)
+            self._stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {text}\x1b[K")
+        else:
+            self._stream.write(text + "\n")
+        self._stream.flush()
+        self._shown = True
+
+    def close(self) -> None:
+        """End the bar's line."""
+        if self._enabled and self._tty and self._shown:
+            self._stream.write("\n")
+            self._stream.flush()
+
+
+# ---------------------------------------------------------------------------------------------------
+# Zenoh configuration shared by tetra record and tetra replay
+
+
+def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
+    """--config, --connect, --listen, --mode: how tetra record / replay join the network."""
+    parser.add_argument("--config", type=Path, help="Zenoh JSON5 configuration (see deploy/zenoh/)")
+    parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                        help="endpoint to connect to, e.g. tcp/192.0.2.10:7447 (repeatable)")
+    parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                        help="endpoint to listen on (repeatable)")
+    parser.add_argument("--mode", choices=("peer", "client"), help="Zenoh mode (default: the file's, else peer)")
+    parser.add_argument("--no-multicast", action="store_true",
+                        help="disable multicast scouting (use with --connect/--listen)")
+
+
+def zenoh_config(args: argparse.Namespace) -> Any:
+    """A zenoh.Config from the arguments of :func:`add_zenoh_arguments`; ValueError for a missing file."""
+    import zenoh
+
+    if args.config is not None:
+        if not Path(args.config).is_file():
+            raise ValueError(f"Zenoh config {str(args.config)!r} does not exist")
+        config = zenoh.Config.from_file(str(args.config))
+    else:
+        config = zenoh.Config()
+    if args.mode:
+        config.insert_json5("mode", json.dumps(args.mode))
+    if args.connect:
+        config.insert_json5("connect/endpoints", json.dumps(list(args.connect)))
+    if args.listen:
+        config.insert_json5("listen/endpoints", json.dumps(list(args.listen)))
+    if args.no_multicast:
+        config.insert_json5("scouting/multicast/enabled", "false")
+        config.insert_json5("scouting/gossip/enabled", "false")
+    return config
+
+
+# ---------------------------------------------------------------------------------------------------
+# tetra record
+
+
+def main(argv: list[str]) -> int:
+    """Entry point of ``tetra record --robot <id> -o run.mcap``."""
+    parser = argparse.ArgumentParser(prog="tetra record", description=__doc__.splitlines()[0])
+    parser.add_argument("--robot", required=True, help="robot id (records tetra/<id>/**)")
+    parser.add_argument("-o", "--output", required=True, type=Path, help="MCAP file to write")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    parser.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
+    parser.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK_SIZE // 1024, metavar="KiB",
+                        help=f"close a chunk at this size (default {DEFAULT_CHUNK_SIZE // 1024})")
+    parser.add_argument("--flush-interval", type=float, default=DEFAULT_FLUSH_INTERVAL, metavar="S",
+                        help="close a chunk after this long: the most a crash loses "
+                        f"(default {DEFAULT_FLUSH_INTERVAL})")
+    parser.add_argument("--no-fsync", action="store_true", help="do not fsync after each flush")
+    parser.add_argument("--queue-mb", type=float, default=DEFAULT_QUEUE_BYTES / 2**20, metavar="MB",
+                        help="bound of the receive queue; beyond it messages are dropped and counted")
+    parser.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no periodic status line")
+    add_zenoh_arguments(parser)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        keys.check_robot_id(args.robot)
+        if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+            raise ValueError(f"--duration {args.duration}: expected a positive number of seconds")
+        config = zenoh_config(args)
+        recorder = Recorder(args.output, args.robot, overwrite=args.overwrite, chunk_size=args.chunk_size * 1024,
+                            flush_interval=args.flush_interval, fsync=not args.no_fsync,
+                            queue_bytes=int(args.queue_mb * 2**20), compression=args.compression,
+                            metadata={"command": "tetra record " + " ".join(argv)})
+    except (ValueError, RecordingError) as exc:
+        print(f"tetra record: {exc}", file=sys.stderr)
+        return 2
+
+    import zenoh
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    t0 = time.monotonic()
+    with zenoh.open(config) as session:
+        try:
+            recorder.start(session)
+        except RecordingError as exc:
+            print(f"tetra record: {exc}", file=sys.stderr)
+            return 1
+        try:
+            while not stop.wait(1.0 if args.duration is None else min(1.0, max(0.0, args.duration -
+                                                                                 (time.monotonic() - t0)))):
+                if args.duration is not None and time.monotonic() - t0 >= args.duration:
+                    break
+                st = recorder.status()
+                if st["error"]:
+                    print(f"tetra record: {st['error']}; stopping", file=sys.stderr)
+                    break
+                if not args.quiet:
+                    print(f"\r{time.monotonic() - t0:7.1f} s  {st['written']} messages  "
+                          f"{st['json_bytes'] / 1e6:.1f} MB json  dropped {st['dropped']}", end="",
+                          file=sys.stderr, flush=True)
+        finally:
+            status = recorder.close()
+    if not args.quiet:
+        print(file=sys.stderr)
+    print(f"tetra record: {status['written']} messages to {args.output} ({status['dropped']} dropped, "
+          f"{status['lost']} lost){'; ' + status['error'] if status['error'] else ''}", file=sys.stderr)
+    return 1 if status["error"] else 0
