@@ -1,0 +1,396 @@
+"""The fixed-rate control loop: newest valid intent -> gait core -> safety filter -> regulator write.
+
+Threads and hand-over. Zenoh callbacks (their own threads) call :meth:`Inbox.offer` with the raw payload
+and the edge's receive time: it decodes and validates (common.protocol), orders by sequence
+(:class:`robot_edge.safety.SequenceGate`), counts rejections, and stores the intent in a per-console
+slot that keeps only the newest (plus whether any superseded one pressed e-stop or reset). That takes
+microseconds and never blocks on anything but a short lock, so a flood of garbage cannot stall a
+callback, and nothing the network does can make the loop wait: each tick swaps the slots out in O(1).
+
+One tick (:meth:`ControlLoop.tick`, plain logic driven by the loop's clock, so tests run it tick by tick):
+
+1. liveliness events: a console whose token went away loses the lease (the robot stops);
+2. intents: e-stop from any console latches; ``take`` / ``release`` the lease; the holder's intent
+   becomes the active command; other consoles' drive intents are counted ``not_holder``;
+3. lease expiry and watchdog (no valid intent from the holder within ``edge.watchdog``);
+4. command: e-stop or fault -> rest pressures at once; watchdog tripped -> a zero stick, so the gait
+   ramps down (``gait.rho_rate``) to rest, forced to rest after ``edge.stop_timeout``; else the stick;
+5. gait core step (common.gait), then clamp and slew limit (robot_edge.safety.PressureFilter);
+6. the regulator write; a failure latches the e-stop as a fault and the loop keeps commanding rest.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from common.gait import GaitCommand, GaitCore, GaitMode, GaitOutput, GaitState, rest_pressures
+from common.protocol import (
+    MAX_ERRORS,
+    MAX_TEXT,
+    GaitStatus,
+    Intent,
+    IntentEcho,
+    ProtocolError,
+    Reason,
+    RobotState,
+    SafetyStatus,
+    decode_intent,
+)
+from robot_edge.config import EdgeConfig
+from robot_edge.lease import ControlLease
+from robot_edge.pacing import Pacer, reduce_timer_slack, set_realtime
+from robot_edge.regulators.base import RegulatorDriver
+from robot_edge.safety import EStopLatch, PressureFilter, RejectCounters, SequenceGate
+
+log = logging.getLogger(__name__)
+
+MAX_DT_PERIODS = 5
+"""A tick after a stall advances the gait by at most this many periods (the gait slows, never jumps)."""
+
+
+@dataclass
+class _Slot:
+    intent: Intent
+    received: float
+    count: int = 1
+    estop: bool = False
+    reset: bool = False
+
+
+@dataclass
+class LivenessEvent:
+    """A console's liveliness token appeared (alive=True) or went away."""
+
+    console_id: str
+    alive: bool
+    received: float
+
+
+class Inbox:
+    """Where the network hands intents and liveliness events to the loop (thread-safe, non-blocking)."""
+
+    def __init__(self, counters: RejectCounters, gate: SequenceGate, sigma_max: float) -> None:
+        self.counters = counters
+        self.gate = gate
+        self.sigma_max = sigma_max
+        self._lock = threading.Lock()
+        self._slots: dict[str, _Slot] = {}
+        self._events: deque[LivenessEvent] = deque(maxlen=256)
+        self.accepted = 0
+        self.last_error: str | None = None
+
+    def offer(self, payload: object, received: float) -> Reason | None:
+        """Decode, validate and order one intent payload; store it if valid. Returns the rejection reason."""
+        try:
+            intent = decode_intent(payload, sigma_max=self.sigma_max)
+        except ProtocolError as exc:
+            self.counters.count(exc.reason)
+            self.last_error = str(exc)[:MAX_TEXT]
+            return exc.reason
+        reason = self.gate.admit(intent, received)
+        if reason is not None:
+            self.counters.count(reason)
+            return reason
+        self.put(intent, received)
+        return None
+
+    def put(self, intent: Intent, received: float) -> None:
+        """Store an already validated, in-order intent (newest per console wins)."""
+        with self._lock:
+            old = self._slots.get(intent.console_id)
+            slot = _Slot(intent, received)
+            if old is not None:
+                slot.count = old.count + 1
+                slot.estop, slot.reset = old.estop, old.reset
+            slot.estop |= intent.estop
+            slot.reset |= intent.reset
+            self._slots[intent.console_id] = slot
+            self.accepted += 1
+
+    def liveliness(self, console_id: str, alive: bool, received: float) -> None:
+        """A console's token appeared or vanished (from the liveliness subscriber's callback)."""
+        if not alive:
+            self.gate.forget(console_id)
+        with self._lock:
+            self._events.append(LivenessEvent(console_id, alive, received))
+
+    def take(self) -> tuple[list[_Slot], list[LivenessEvent]]:
+        """Everything that arrived since the last call (O(1) under the lock)."""
+        with self._lock:
+            slots, self._slots = self._slots, {}
+            events = list(self._events)
+            self._events.clear()
+        return list(slots.values()), events
+
+
+@dataclass
+class TickReport:
+    """What one tick did (for tests and for the state)."""
+
+    now: float
+    safety: str
+    commanded: np.ndarray
+    watchdog_tripped: bool
+    intent_age: float | None
+    output: GaitOutput | None = None
+
+
+@dataclass
+class _Errors:
+    items: deque[str] = field(default_factory=lambda: deque(maxlen=MAX_ERRORS))
+
+    def add(self, text: str) -> None:
+        text = text[:MAX_TEXT]
+        if not self.items or self.items[-1] != text:
+            self.items.append(text)
+            log.error("%s", text)
+
+
+class ControlLoop:
+    """The control loop (see the module docstring). ``tick`` is the logic; ``run`` paces it."""
+
+    def __init__(
+        self,
+        config: EdgeConfig,
+        driver: RegulatorDriver,
+        inbox: Inbox,
+        *,
+        publish_state: Callable[[RobotState], None] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.config = config
+        self.settings = config.edge
+        self.driver = driver
+        self.inbox = inbox
+        self.counters = inbox.counters
+        self.publish_state = publish_state
+        self.clock = clock
+        robot = config.robot
+        self.gait = GaitCore(robot)
+        self.gait_state: GaitState = self.gait.initial_state()
+        self.rest = np.array(rest_pressures(robot), dtype=np.float64)
+        self.filter = PressureFilter(driver.p_min, driver.p_max, self.rest)
+        self.lease = ControlLease(timeout=self.settings.lease_timeout)
+        self.estop = EStopLatch()
+        self.errors = _Errors()
+        self.pacer = Pacer(self.settings.period, spin_margin=self.settings.spin_margin,
+                           window=self.settings.stats_window, clock=clock)
+        self.dead_zone = robot.joystick.dead_zone
+        self.commanded = self.rest.copy()
+        self.active: Intent | None = None
+        self.active_received: float | None = None
+        self.last_output: GaitOutput | None = None
+        self.safety_state = "starting"
+        self.watchdog_tripped = True
+        self.stop_since: float | None = None
+        self.notice: str | None = None
+        self.driver_ok = True
+        self.last_tick: float | None = None
+        self.ticks = 0
+        self.state_seq = 0
+        self._state_every = max(1, round(self.settings.control_rate / self.settings.state_rate))
+        self.tick_hook: Callable[[TickReport], None] | None = None
+        """Called at the end of every tick (tests, benchmarks). Must be quick."""
+
+    # -----------------------------------------------------------------------------------------------
+    # one tick
+
+    def tick(self, now: float) -> TickReport:
+        """Run one control step at edge time ``now`` (s, monotonic)."""
+        dt = self.settings.period if self.last_tick is None else now - self.last_tick
+        dt = min(max(dt, 0.0), MAX_DT_PERIODS * self.settings.period)
+        self.last_tick = now
+        slots, events = self.inbox.take()
+
+        for event in events:
+            if not event.alive and self.lease.release(event.console_id):
+                self.notice = f"console {event.console_id} went away (liveliness lost): stopping"
+                self.active = None
+                self.active_received = None
+
+        for slot in slots:
+            self._admit(slot, now)
+
+        gone = self.lease.expire(now)
+        if gone is not None:
+            self.notice = f"console {gone} silent for {self.settings.lease_timeout:g} s: lease released"
+            self.active = None
+            self.active_received = None
+
+        age = None if self.active_received is None else now - self.active_received
+        holder_ok = self.lease.holder is not None and self.active is not None
+        self.watchdog_tripped = not holder_ok or age is None or age > self.settings.watchdog
+
+        output: GaitOutput | None = None
+        rate = self.settings.slew_rate
+        if self.estop.latched:
+            self.gait_state = self.gait.initial_state(orientation=self.gait_state.orientation)
+            target = self.rest
+            rate = self.settings.estop_slew_rate
+            self.safety_state = "fault" if self.estop.fault else "estop"
+            self.stop_since = None
+        else:
+            if self.watchdog_tripped:
+                if self.stop_since is None:
+                    self.stop_since = now
+                command = GaitCommand(orientation=self.gait_state.orientation)
+            else:
+                self.stop_since = None
+                assert self.active is not None
+                a = self.active
+                command = GaitCommand(
+                    sigma_x=a.sigma_x, sigma_y=a.sigma_y, cog_shift=a.cog_shift,  # type: ignore[arg-type]
+                    manoeuvre=a.manoeuvre, orientation=a.orientation,  # type: ignore[arg-type]
+                )
+            self.gait_state, output = self.gait.step(self.gait_state, command, dt)
+            target = np.asarray(output.pressures, dtype=np.float64)
+            at_rest = output.mode == GaitMode.REST and output.rho3 == 0.0 and output.rho4 == 0.0
+            if self.watchdog_tripped:
+                if not at_rest and now - (self.stop_since or now) > self.settings.stop_timeout:
+                    self.gait_state = self.gait.initial_state(orientation=self.gait_state.orientation)
+                    target = self.rest
+                self.safety_state = "rest" if at_rest and np.allclose(self.filter.last, self.rest) else "stopping"
+            else:
+                self.safety_state = "running"
+        filtered = self.filter.step(target, dt, rate)
+        self._write(filtered)
+        self.last_output = output
+        self.ticks += 1
+        report = TickReport(now=now, safety=self.safety_state, commanded=self.commanded,
+                            watchdog_tripped=self.watchdog_tripped, intent_age=age, output=output)
+        if self.publish_state is not None and (self.ticks - 1) % self._state_every == 0:
+            self.publish_state(self.snapshot(now, age))
+        if self.tick_hook is not None:
+            self.tick_hook(report)
+        return report
+
+    def _admit(self, slot: _Slot, now: float) -> None:
+        intent = slot.intent
+        cid = intent.console_id
+        # Every console's reset flag is tracked, so one that takes control with reset held down does not
+        # clear the e-stop: it must release and press again.
+        reset_pressed = self.estop.observe_reset(cid, pressed=slot.reset, latest=intent.reset)
+        if slot.estop:
+            if not self.estop.latched:
+                self.notice = f"e-stop pressed on console {cid}"
+            self.estop.engage(cid)
+        if intent.control == "release":
+            if self.lease.release(cid):
+                self.notice = f"console {cid} released control"
+                self.active = None
+                self.active_received = None
+            return
+        if intent.control == "take" and self.lease.holder != cid and self.lease.take(cid, now):
+            self.notice = f"console {cid} took control"
+        if self.lease.holder != cid:
+            if not slot.estop:
+                self.counters.count(Reason.NOT_HOLDER, slot.count)
+            return
+        self.lease.touch(cid, slot.received)
+        self.active = intent
+        self.active_received = slot.received
+        if reset_pressed and self.estop.latched:
+            centred = abs(intent.sigma_x) <= self.dead_zone and abs(intent.sigma_y) <= self.dead_zone
+            refusal = self.estop.try_reset(holder=True, estop_pressed=intent.estop, stick_centred=centred,
+                                           driver_ok=self.driver_ok)
+            self.notice = refusal or f"e-stop reset by console {cid}"
+
+    def _write(self, pressures: np.ndarray) -> None:
+        try:
+            self.commanded = self.driver.write(pressures)
+            self.driver_ok = True
+        except Exception as exc:  # any driver failure -> safe state; the loop must survive it
+            self.driver_ok = False
+            self.errors.add(f"regulator write failed: {exc}")
+            if not self.estop.latched or not self.estop.fault:
+                self.notice = "regulator write failed: e-stop latched (fault); rest pressures commanded"
+            self.estop.engage("edge", fault=True)
+            self.filter.reset_to(self.rest)
+            self.gait_state = self.gait.initial_state(orientation=self.gait_state.orientation)
+
+    # -----------------------------------------------------------------------------------------------
+    # state
+
+    def snapshot(self, now: float, age: float | None) -> RobotState:
+        """The state as of now, without loop statistics and device status (the publisher adds them)."""
+        out = self.last_output
+        gait = GaitStatus(
+            mode=str(out.mode.value) if out is not None else "rest",
+            rho3=max(0.0, out.rho3) if out is not None else 0.0,
+            rho4=max(0.0, out.rho4) if out is not None else 0.0,
+            phase=min(max(out.phase, 0.0), 1.0) if out is not None else 0.0,
+            cog_shift=min(max(out.cog_shift, 0.0), 1.0) if out is not None else 0.0,
+            orientation=self.gait_state.orientation,
+            roles=out.roles if out is not None else (1, 2, 3, 4),
+        )
+        a = self.active
+        echo = None if a is None else IntentEcho(seq=a.seq, epoch=a.epoch, sent=a.sent, console_id=a.console_id)
+        self.state_seq += 1
+        return RobotState(
+            robot_id=self.config.robot_id,
+            seq=self.state_seq,
+            time=now,
+            pressures=tuple(float(p) for p in self.commanded),
+            gait=gait,
+            safety=SafetyStatus(
+                state=self.safety_state,
+                watchdog_tripped=self.watchdog_tripped,
+                intent_age=None if age is None else max(0.0, age),
+                watchdog_timeout=self.settings.watchdog,
+                estop_latched=self.estop.latched,
+                estop_source=self.estop.source,
+                lease_holder=self.lease.holder,
+                notice=self.notice,
+            ),
+            intent=echo,
+            rejected=self.counters.snapshot(),
+            errors=tuple(self.errors.items),
+        )
+
+    # -----------------------------------------------------------------------------------------------
+    # running
+
+    def write_rest(self) -> bool:
+        """Command rest pressures directly (start-up, shutdown, fatal error). True if the write succeeded."""
+        try:
+            self.commanded = self.driver.write(self.rest)
+            self.filter.reset_to(self.rest)
+            return True
+        except Exception as exc:
+            self.errors.add(f"writing rest pressures failed: {exc}")
+            return False
+
+    def run(self, stop: threading.Event) -> None:
+        """Pace :meth:`tick` at ``edge.control_rate`` until ``stop`` is set; rest pressures on the way out.
+
+        Never raises for a tick's error: it is recorded, the e-stop latches as a fault, and the loop
+        goes on commanding rest (a dead loop would leave the regulators at their last value).
+        """
+        reduce_timer_slack()
+        for problem in set_realtime(self.settings.realtime_priority, self.settings.cpu_affinity):
+            self.errors.add(problem)
+        self.pacer.start()
+        try:
+            while not stop.is_set():
+                timing = self.pacer.wait(stop)
+                if stop.is_set():
+                    break
+                try:
+                    self.tick(timing.now)
+                except Exception as exc:  # a bug must not leave the PMAs pressurised
+                    log.exception("control tick failed")
+                    self.errors.add(f"control tick failed: {type(exc).__name__}: {exc}")
+                    self.estop.engage("edge", fault=True)
+                    self.write_rest()
+                self.pacer.done(timing.now)
+        finally:
+            self.safety_state = "shutdown"
+            self.write_rest()
+

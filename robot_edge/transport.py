@@ -1,0 +1,265 @@
+"""The edge's Zenoh side: one session, its subscribers, publishers, queryables and liveliness.
+
+Keys come only from :mod:`common.keys`. What the edge declares:
+
+- subscriber ``tetra/<id>/cmd/intent``: callback -> :meth:`robot_edge.control_loop.Inbox.offer` (decode,
+  validate, order, store the newest per console; microseconds, no Zenoh call, no blocking);
+- liveliness token ``tetra/<id>/alive/robot`` while the edge runs;
+- liveliness subscriber ``tetra/<id>/alive/console/*`` (with history): a console's token going away
+  takes the lease from it at once;
+- publisher ``tetra/<id>/state`` (express, DROP: a late state is worthless), fed by
+  :class:`StatePublisher`'s own thread so that encoding never runs on the control thread;
+- publisher ``tetra/<id>/disparity`` (DROP, low priority: a congested link drops maps, never queues them);
+- queryables ``tetra/<id>/q/info`` and ``tetra/<id>/q/config``, answered from a small server thread
+  (the callback only queues the query, as the project's rule "never call Zenoh in a callback" wants).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from common import keys
+from common.protocol import DeviceStatus, PoseStatus, Reason, RobotState, encode_state
+from robot_edge.config import EdgeConfig
+from robot_edge.control_loop import Inbox
+from robot_edge.pacing import Pacer
+
+log = logging.getLogger(__name__)
+
+MSGPACK = "application/msgpack"
+
+
+def zenoh_config(config: EdgeConfig) -> zenoh.Config:
+    """The Zenoh session configuration from the [zenoh] table (an optional JSON5 file, then the keys)."""
+    z = config.zenoh
+    if z.config_file is not None:
+        path = config.resolve(z.config_file)
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"zenoh.config_file = {z.config_file!r}: no such file ({path})")
+        conf = zenoh.Config.from_file(str(path))
+    else:
+        conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(z.mode))
+    if z.listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(z.listen)))
+    if z.connect:
+        conf.insert_json5("connect/endpoints", json.dumps(list(z.connect)))
+    conf.insert_json5("scouting/multicast/enabled", json.dumps(z.multicast_scouting))
+    conf.insert_json5("scouting/gossip/enabled", json.dumps(z.gossip_scouting))
+    conf.insert_json5("transport/link/tx/lease", json.dumps(int(z.link_lease * 1000)))
+    return conf
+
+
+class EdgeTransport:
+    """Owns the Zenoh session of the edge. :meth:`open` declares everything; :meth:`close` undoes it."""
+
+    def __init__(
+        self,
+        config: EdgeConfig,
+        inbox: Inbox,
+        *,
+        info_reply: bytes,
+        config_reply: bytes,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.config = config
+        self.robot_id = config.robot_id
+        self.inbox = inbox
+        self._replies = {keys.info_query(self.robot_id): info_reply, keys.config_query(self.robot_id): config_reply}
+        self._clock = clock
+        self.session: zenoh.Session | None = None
+        self._declared: list[Any] = []
+        self._state_pub: zenoh.Publisher | None = None
+        self._disparity_pub: zenoh.Publisher | None = None
+        self._queries: list[Any] = []
+        self._query_stop = threading.Event()
+        self._query_thread: threading.Thread | None = None
+        self.callback_errors = 0
+        self.disparity_sent = 0
+        self.publish_errors = 0
+        self.consoles_alive: set[str] = set()
+
+    # callbacks: store and return -------------------------------------------------------------------
+
+    def _on_intent(self, sample: zenoh.Sample) -> None:
+        received = self._clock()
+        try:
+            self.inbox.offer(sample.payload.to_bytes(), received)
+        except Exception:  # never let anything escape into Zenoh's thread
+            self.callback_errors += 1
+            self.inbox.counters.count(Reason.UNDECODABLE)
+
+    def _on_console_liveliness(self, sample: zenoh.Sample) -> None:
+        received = self._clock()
+        try:
+            console_id = str(sample.key_expr).rsplit("/", 1)[-1]
+            alive = sample.kind == zenoh.SampleKind.PUT
+            if alive:
+                self.consoles_alive.add(console_id)
+            else:
+                self.consoles_alive.discard(console_id)
+            self.inbox.liveliness(console_id, alive, received)
+        except Exception:
+            self.callback_errors += 1
+
+    # lifecycle ---------------------------------------------------------------------------------------
+
+    def open(self) -> None:
+        """Open the session and declare everything (raises if Zenoh cannot start, e.g. port in use)."""
+        rid = self.robot_id
+        self.session = zenoh.open(zenoh_config(self.config))
+        s = self.session
+        try:
+            self._state_pub = s.declare_publisher(
+                keys.state(rid), encoding=MSGPACK, congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.INTERACTIVE_HIGH, express=True,
+            )
+            self._disparity_pub = s.declare_publisher(
+                keys.disparity(rid), encoding=MSGPACK, congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.DATA_LOW,
+            )
+            self._declared.append(s.declare_subscriber(keys.intent(rid), self._on_intent))
+            for key in self._replies:
+                q = s.declare_queryable(key, zenoh.handlers.FifoChannel(16))
+                self._queries.append(q)
+            self._declared.extend(self._queries)
+            liveliness = s.liveliness()
+            self._declared.append(
+                liveliness.declare_subscriber(keys.console_liveliness_all(rid), self._on_console_liveliness,
+                                              history=True)
+            )
+            self._declared.append(liveliness.declare_token(keys.robot_liveliness(rid)))
+        except Exception:
+            self.close()
+            raise
+        self._query_thread = threading.Thread(target=self._serve_queries, name="tetra-queries", daemon=True)
+        self._query_thread.start()
+
+    def _serve_queries(self) -> None:
+        while not self._query_stop.wait(0.01):
+            for queryable in self._queries:
+                try:
+                    query = queryable.try_recv()
+                except Exception:  # undeclared while closing
+                    return
+                if query is None:
+                    continue
+                try:
+                    key = str(queryable.key_expr)
+                    query.reply(key, self._replies[key], encoding=MSGPACK)
+                except Exception as exc:
+                    log.warning("query reply failed: %s", exc)
+                finally:
+                    query.drop()
+
+    def publish_state(self, payload: bytes) -> None:
+        """Put one encoded state (never blocks: congestion control DROP)."""
+        pub = self._state_pub
+        if pub is not None:
+            try:
+                pub.put(payload)
+            except Exception:
+                self.publish_errors += 1
+
+    def publish_disparity(self, payload: bytes) -> None:
+        """Put one encoded disparity map (never blocks; dropped under congestion)."""
+        pub = self._disparity_pub
+        if pub is not None:
+            try:
+                pub.put(payload)
+                self.disparity_sent += 1
+            except Exception:
+                self.publish_errors += 1
+
+    def close(self) -> None:
+        """Undeclare everything (the robot's liveliness token goes with it) and close the session."""
+        self._query_stop.set()
+        if self._query_thread is not None:
+            self._query_thread.join(timeout=1.0)
+            self._query_thread = None
+        self._state_pub = self._disparity_pub = None
+        session, self.session = self.session, None
+        declared, self._declared = self._declared, []
+        self._queries = []
+        for entity in reversed(declared):
+            try:
+                entity.undeclare()
+            except Exception as exc:
+                log.debug("undeclare failed: %s", exc)
+        if session is not None:
+            try:
+                session.close()
+            except Exception as exc:
+                log.warning("closing the Zenoh session failed: %s", exc)
+
+
+class StatePublisher:
+    """Encodes and publishes robot states on its own thread, newest only (the loop hands over and returns).
+
+    It adds what the control thread need not compute: loop statistics (from the pacer), device status,
+    and the sensed pose when a simulation or IMU offers one through ``pose``.
+    """
+
+    def __init__(
+        self,
+        put: Callable[[bytes], None],
+        pacer: Pacer,
+        rate: float,
+        devices: Callable[[], DeviceStatus],
+        pose: Callable[[], PoseStatus] | None = None,
+    ) -> None:
+        self._put = put
+        self._pacer = pacer
+        self._rate = rate
+        self._devices = devices
+        self._pose = pose
+        self._pending: RobotState | None = None
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="tetra-state", daemon=True)
+        self.published = 0
+        self.errors = 0
+        self.last_error: str | None = None
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def submit(self, state: RobotState) -> None:
+        """Hand over the newest state (O(1), from the control thread)."""
+        with self._lock:
+            self._pending = state
+        self._wake.set()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self._wake.wait(0.5)
+            self._wake.clear()
+            with self._lock:
+                state, self._pending = self._pending, None
+            if state is None:
+                continue
+            try:
+                pose = self._pose() if self._pose is not None else PoseStatus()
+                full = replace(state, loop=self._pacer.stats(self._rate), devices=self._devices(), pose=pose)
+                self._put(encode_state(full))
+                self.published += 1
+            except Exception as exc:  # a bad status value must not kill state publishing
+                self.errors += 1
+                self.last_error = f"{type(exc).__name__}: {exc}"
+                log.warning("state publish failed: %s", self.last_error)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._wake.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=1.0)
