@@ -1,0 +1,614 @@
+"""The gait core (common/gait.py): eq. (9) through eqs. (5), (1) to pressures; modes, blends, remapping.
+
+Oracles used here, independent of the code under test:
+- hand-derived pressures (derivation in the docstring) with eq. (5b) solved by scipy's brentq;
+- the robot's forward kinematics (eqs. 2, 4, 6 in common/kinematics) applied to the *pressures* the
+  core outputs, which turns the pressure vector back into limb-tip paths in {O_R}: the direction of the
+  stance-phase tip push (thrust) and its moment about Z (yaw) are then read off the geometry;
+- common.remap.remap_configuration for every orientation;
+- a Lipschitz bound on the pressures, derived from the configuration, for continuity.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpy.typing import NDArray
+from scipy.optimize import brentq
+
+from common.config import DEFAULT_CONFIG, GaitConfig, RobotConfig
+from common.gait import (
+    MODES,
+    GaitCommand,
+    GaitCore,
+    GaitMode,
+    GaitOutput,
+    GaitState,
+    rest_pressures,
+    tip_circle,
+    tip_circle_as_printed,
+)
+from common.kinematics.module import (
+    PHI_MAX,
+    configuration_from_lengths,
+    g,
+    g_inverse,
+    g_prime,
+    lengths_from_pressures,
+    pma_lengths,
+)
+from common.kinematics.robot import tip_positions
+from common.remap import ORIENTATIONS, remap_configuration
+
+CFG = DEFAULT_CONFIG
+PERIOD = CFG.gait.period
+MIRROR_XZ = np.diag([1.0, -1.0, 1.0])
+"""Reflection across the XZ plane of {O_R} (y -> -y): the robot's left-right mirror."""
+PRINTED_CFG = RobotConfig(gait=GaitConfig(limb3_sense=-1, limb4_sense=-1, limb3_phase=math.pi, limb4_phase=0.0))
+"""Eq. (9) exactly as printed, in the core's parameters: theta = pi - w t - beta, i.e. sense -1 and
+offset pi - beta, with beta3 = 0 and beta4 = pi (Sec. IV-B). test_printed_config_is_eq9_as_printed
+checks this equivalence against tip_circle_as_printed."""
+
+Array = NDArray[np.float64]
+
+
+def phi_oracle(s: float) -> float:
+    """Eq. (5b) by scipy root finding: phi in [0, PHI_MAX] with (1 - cos phi) / phi = s."""
+    if s == 0.0:
+        return 0.0
+    return float(brentq(lambda p: (1.0 - math.cos(p)) / p - s, 1e-12, PHI_MAX, xtol=1e-15, rtol=1e-15))
+
+
+def settle(core: GaitCore, command: GaitCommand, seconds: float = 2.0, dt: float = 0.01,
+           state: GaitState | None = None) -> tuple[GaitState, GaitOutput]:
+    """Run ``command`` long enough for radii, blends and the CoG shift to reach their targets."""
+    state = core.initial_state() if state is None else state
+    out = None
+    for _ in range(round(seconds / dt)):
+        state, out = core.step(state, command, dt)
+    assert out is not None
+    return state, out
+
+
+def one_cycle(core: GaitCore, command: GaitCommand, samples: int = 400) -> list[GaitOutput]:
+    """Settle, then sample one full gait period at ``samples`` evenly spaced phases, starting at phase 0."""
+    state, _ = settle(core, command)
+    state = state._replace(phase=0.0)
+    outputs = []
+    for _ in range(samples):
+        state, out = core.step(state, command, PERIOD / samples)
+        outputs.append(out)
+    return outputs
+
+
+def fk_tips(config: RobotConfig, out: GaitOutput) -> Array:
+    """Limb tips in {O_R} (4, 3) from the output *pressures*: inverse pressure map, eq. (2), eqs. (4, 6)."""
+    assert not out.any_saturated, "the pressure -> shape oracle needs unclipped pressures"
+    lengths = lengths_from_pressures(np.reshape(out.pressures, (4, 3)), config.pressure.gain, config.pressure.offset)
+    theta, phi = configuration_from_lengths(lengths, config.module.radius)
+    return tip_positions(config, theta, phi)
+
+
+def stance_push(config: RobotConfig, outputs: list[GaitOutput], limbs: tuple[int, ...]) -> tuple[Array, float]:
+    """Net tip displacement (m, in {O_R}) and its moment about Z (m^2) over the stance phases of ``limbs``
+    (0-based), from one sampled period. Stance: the tip below its mean height (it carries the robot).
+
+    With the tip stuck to the ground, the body moves opposite to this displacement and yaws opposite to
+    this moment (rigid-contact kinematics).
+    """
+    tips = np.array([fk_tips(config, out) for out in outputs])  # (n, 4, 3)
+    dt = PERIOD / len(outputs)
+    velocity = (np.roll(tips, -1, axis=0) - np.roll(tips, 1, axis=0)) / (2.0 * dt)  # periodic central difference
+    push = np.zeros(3)
+    moment = 0.0
+    for j in limbs:
+        stance = tips[:, j, 2] < tips[:, j, 2].mean()
+        push += velocity[stance, j].sum(axis=0) * dt
+        moment += float(np.cross(tips[stance, j], velocity[stance, j])[:, 2].sum() * dt)
+    return push, moment
+
+
+def pressure_bound_per_second(config: RobotConfig) -> float:
+    """A bound (bar/s) on how fast any commanded pressure can change, derived from the configuration.
+
+    Tip target of a role limb: sum_m w_m rho (cos theta_m, sin theta_m). Its speed is at most
+    rho_max 2 pi / tau (phase) + rho_rate (radius slew) + 2 rho_max / blend_time (the weights: the active
+    one rises at 1/blend_time and the others fall by as much in total); Limb1's CoG target moves at most
+    reach / blend_time. Eq. (1) in Cartesian form, l_i = -r (phi(rho)/rho) (x cos a_i + y sin a_i), has a
+    gradient of at most r max(phi', phi/rho) = r phi'(rho) (phi(rho) is convex: g is concave), largest at
+    the largest radius, phi' = 1 / (L g'(phi)). The pressure map multiplies by the gain; clipping only
+    shrinks differences.
+    """
+    gait = config.gait
+    blend_rate = 1.0 / gait.blend_time
+    speed = max(gait.rho_max * 2 * math.pi / gait.period + gait.rho_rate + 2 * gait.rho_max * blend_rate,
+                gait.cog_shift_reach * blend_rate)
+    r_max = max(gait.rho_max, gait.cog_shift_reach)
+    phi = float(g_inverse(r_max / config.module.length))
+    dphi_dr = 1.0 / (config.module.length * float(g_prime(phi)))
+    return config.pressure.gain * config.module.radius * dphi_dr * speed
+
+
+# ---------------------------------------------------------------------------------------------------
+# rest, hand-derived values, the solver
+
+
+def test_rest_pressures_and_zero_stick() -> None:
+    core = GaitCore(CFG)
+    assert rest_pressures(CFG) == (0.5,) * 12
+    state = core.initial_state()
+    for _ in range(50):
+        state, out = core.step(state, GaitCommand(), 0.02)
+        assert out.pressures == rest_pressures(CFG)
+        assert out.mode is GaitMode.REST and not out.any_saturated
+        assert out.rho3 == out.rho4 == 0.0
+
+
+def test_forward_gait_hand_derived_pressures() -> None:
+    """Stick (0, 0.05): forward, rho3 = rho4 = v - D = 0.04 m (eq. 10). s = rho / L = 1/6; phi = g^-1(1/6).
+
+    Phase 0: Limb3 at theta = s3 0 + b3 = 0 (its stance point), Limb4 at theta = pi. Eq. (1),
+    l_i = -r phi cos(2 pi (i-1)/3 - theta):
+      theta = 0:  l = (-r phi, r phi / 2, r phi / 2)      -> P = 0.5 + 80 l
+      theta = pi: l = (r phi, -r phi / 2, -r phi / 2)
+    Phase 1/4: Limb3 at theta = pi/2 (anti-clockwise), Limb4 at -pi/2 + pi = pi/2 (clockwise from pi):
+      theta = pi/2: l = (0, -r phi sqrt(3)/2, r phi sqrt(3)/2).
+    Limbs 1 and 2 stay straight (0.5 bar); with the default threshold there is no CoG shift at 0.04 m.
+    """
+    core = GaitCore(CFG)
+    state, _ = settle(core, GaitCommand(0.0, 0.05))
+    r, phi = CFG.module.radius, phi_oracle(0.04 / 0.24)
+    a = r * phi
+    _, out = core.step(state._replace(phase=0.0), GaitCommand(0.0, 0.05), 0.0)
+    expected = [0.5] * 6 + [0.5 + 80 * v for v in (-a, a / 2, a / 2)] + [0.5 + 80 * v for v in (a, -a / 2, -a / 2)]
+    assert out.pressures == pytest.approx(expected, abs=1e-12)
+    assert out.mode is GaitMode.FORWARD and out.rho3 == out.rho4 == pytest.approx(0.04, abs=1e-15)
+    _, out = core.step(state._replace(phase=0.25), GaitCommand(0.0, 0.05), 0.0)
+    h = math.sqrt(3) / 2
+    quarter = [0.5 + 80 * v for v in (0.0, -a * h, a * h)]
+    assert out.pressures == pytest.approx([0.5] * 6 + quarter + quarter, abs=1e-12)
+    assert out.phi[2] == pytest.approx(phi, abs=1e-12) and out.theta[2] == pytest.approx(math.pi / 2, abs=1e-12)
+
+
+def test_scipy_solver_gives_the_same_pressures() -> None:
+    """The fixed-cost solver with its per-limb cache against an optimiser-free scipy oracle on every tick,
+    through ramps, blends and manoeuvres."""
+    fast, oracle = GaitCore(CFG), GaitCore(CFG, phi_solver=phi_oracle)
+    s_fast = s_oracle = fast.initial_state()
+    commands = [GaitCommand(0.03, 0.08)] * 60 + [GaitCommand(-0.07, 0.0)] * 40 + [
+        GaitCommand(manoeuvre="correct_right")] * 30 + [GaitCommand(0.0, -0.12, cog_shift="on")] * 80
+    for command in commands:
+        s_fast, out_fast = fast.step(s_fast, command, 0.013)
+        s_oracle, out_oracle = oracle.step(s_oracle, command, 0.013)
+        assert out_fast.pressures == pytest.approx(out_oracle.pressures, abs=1e-11)
+        assert out_fast.saturated == out_oracle.saturated
+    assert s_fast == s_oracle
+
+
+def test_step_is_pure() -> None:
+    """Same state, command and dt give the same output, whatever was stepped in between (the phi
+    cache is a memo, never state)."""
+    core = GaitCore(CFG)
+    state, _ = settle(core, GaitCommand(0.02, 0.09))
+    command = GaitCommand(0.02, 0.09)
+    first = core.step(state, command, 0.01)
+    settle(core, GaitCommand(-0.1, 0.0), seconds=0.5)
+    assert core.step(state, command, 0.01) == first
+
+
+def test_saturation_is_reported_and_clipped() -> None:
+    """At full stick the PMAs need more than the 0-3 bar range allows: clipped pressures sit exactly at
+    the bound and are flagged; the others are exactly 0.5 + 80 l with l from eq. (1) at the output's
+    (theta, phi)."""
+    core = GaitCore(CFG)
+    _, out = settle(core, GaitCommand(0.0, 0.12))
+    assert out.any_saturated
+    lengths = pma_lengths(np.array(out.theta), np.array(out.phi), CFG.module.radius).ravel()
+    for p, flag, length in zip(out.pressures, out.saturated, lengths, strict=True):
+        raw = 80.0 * length + 0.5
+        if flag:
+            assert p == (0.0 if raw < 0.0 else 3.0)
+        else:
+            assert p == pytest.approx(raw, abs=1e-12)
+            assert 0.0 <= p <= 3.0
+
+
+# ---------------------------------------------------------------------------------------------------
+# eq. (9): senses, mirror images and errata E2, E3
+
+
+@settings(max_examples=200)
+@given(st.floats(0.001, 0.12), st.floats(0.0, 1.0), st.floats(-2 * math.pi, 2 * math.pi))
+def test_printed_eq9_is_clockwise_form(rho: float, phase: float, beta: float) -> None:
+    """Eq. (9) as printed equals tip_circle(rho, phase, sense=-1, offset=pi - beta)."""
+    ours = tip_circle(rho, phase, -1, math.pi - beta)
+    assert tip_circle_as_printed(rho, phase, beta) == pytest.approx(ours, abs=1e-12)
+
+
+@settings(max_examples=100)
+@given(st.floats(0.001, 0.12), st.floats(0.0, 1.0), st.floats(-2 * math.pi, 2 * math.pi))
+def test_e2_printed_eq9_turns_clockwise_about_z(rho: float, phase: float, beta: float) -> None:
+    """Erratum E2. Sec. IV-B: Limb3 turns anti-clockwise about +Z of {O3}. The printed (9),
+    x = -rho cos(wt + b), y = rho sin(wt + b), has angular momentum x y' - y x' = -rho^2 w < 0 for every
+    beta: clockwise. The core's default for Limb3 (sense +1) is anti-clockwise."""
+    h = 1e-6
+    for form, sign in ((lambda p: tip_circle_as_printed(rho, p, beta), -1.0),
+                       (lambda p: tip_circle(rho, p, CFG.gait.limb3_sense, CFG.gait.limb3_phase), 1.0)):
+        (x0, y0), (x1, y1) = form(phase), form(phase + h)
+        assert sign * (x0 * (y1 - y0) - y0 * (x1 - x0)) > 0.0
+
+
+def test_printed_config_is_eq9_as_printed() -> None:
+    """The core under PRINTED_CFG commands exactly the printed eq. (9) with beta3 = 0 and beta4 = pi."""
+    core = GaitCore(PRINTED_CFG)
+    state, _ = settle(core, GaitCommand(0.0, 0.06))
+    rho = 0.05
+    for phase in (0.0, 0.1, 0.37, 0.5, 0.81):
+        _, out = core.step(state._replace(phase=phase), GaitCommand(0.0, 0.06), 0.0)
+        for limb, beta in ((2, 0.0), (3, math.pi)):
+            x, y = tip_circle_as_printed(rho, phase, beta)
+            assert math.remainder(out.theta[limb] - math.atan2(y, x), 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_forward_gait_thrusts_forward_without_yaw() -> None:
+    """Limb3 anti-clockwise, Limb4 clockwise, stance at x = +rho: over its stance half each tip sweeps a
+    chord of 2 rho along +-Y_j, whose X component is -cos(30 deg): the net tip push is -2 sqrt(3) rho in X
+    (body forward), 0 in Y, and the two moments cancel (mirror images). From FK of the output pressures."""
+    rho = 0.05
+    push, moment = stance_push(CFG, one_cycle(GaitCore(CFG), GaitCommand(0.0, 0.06)), (2, 3))
+    assert push[0] == pytest.approx(-2 * math.sqrt(3) * rho, rel=1e-2)
+    assert abs(push[1]) < 1e-12 and abs(moment) < 1e-12
+
+
+def test_backward_gait_thrusts_backward_without_yaw() -> None:
+    rho = 0.05
+    push, moment = stance_push(CFG, one_cycle(GaitCore(CFG), GaitCommand(0.0, -0.06)), (2, 3))
+    assert push[0] == pytest.approx(2 * math.sqrt(3) * rho, rel=1e-2)
+    assert abs(push[1]) < 1e-12 and abs(moment) < 1e-12
+
+
+def test_e3_forward_limb4_is_the_mirror_of_limb3_half_a_cycle_later() -> None:
+    """Erratum E3. With the default senses Limb4's tip path (FK of the pressures, {O_R}) is Limb3's
+    mirrored across the XZ plane, shifted by half a period. Under the printed (9) (beta4 = pi, same
+    sense) no phase shift makes it a mirror image."""
+    n = 400
+    tips = np.array([fk_tips(CFG, o) for o in one_cycle(GaitCore(CFG), GaitCommand(0.0, 0.06), n)])
+    mirrored3 = tips[:, 2] @ MIRROR_XZ.T
+    np.testing.assert_allclose(tips[:, 3], np.roll(mirrored3, -n // 2, axis=0), atol=1e-12)
+    printed = np.array([fk_tips(PRINTED_CFG, o) for o in one_cycle(GaitCore(PRINTED_CFG), GaitCommand(0.0, 0.06), n)])
+    mirrored3 = printed[:, 2] @ MIRROR_XZ.T
+    best = min(float(np.max(np.abs(printed[:, 3] - np.roll(mirrored3, k, axis=0)))) for k in range(n))
+    assert best > 0.01  # m: the closest any shift gets is a centimetre-scale miss
+
+
+def test_e3_printed_forward_gait_pushes_sideways_and_yaws() -> None:
+    """Erratum E3, its consequence: under the printed (9) both tips circle clockwise, so the stance pushes
+    are along -Y3 and -Y4: no X thrust (the X components cancel), a net +Y push of 2 rho and a net yaw
+    moment. The simulated prototype (issue 5) spun instead of crawling."""
+    rho = 0.05
+    push, moment = stance_push(PRINTED_CFG, one_cycle(GaitCore(PRINTED_CFG), GaitCommand(0.0, 0.06)), (2, 3))
+    assert abs(push[0]) < 1e-2 * rho  # sampling of the stance ends; the forward gait gives 2 sqrt(3) rho
+    assert push[1] == pytest.approx(2 * rho, rel=1e-2)
+    assert abs(moment) > 0.01
+
+
+def test_left_stick_mirrors_right_stick() -> None:
+    """Stick (sx, sy) and (-sx, sy): each limb's tip path is the XZ mirror of the other limb's path
+    under the mirrored stick, half a cycle apart (FK of the pressures)."""
+    n = 200
+    right = np.array([fk_tips(CFG, o) for o in one_cycle(GaitCore(CFG), GaitCommand(0.03, 0.05), n)])
+    left = np.array([fk_tips(CFG, o) for o in one_cycle(GaitCore(CFG), GaitCommand(-0.03, 0.05), n)])
+    np.testing.assert_allclose(right[:, 2], np.roll(left[:, 3] @ MIRROR_XZ.T, n // 2, axis=0), atol=1e-12)
+    np.testing.assert_allclose(right[:, 3], np.roll(left[:, 2] @ MIRROR_XZ.T, n // 2, axis=0), atol=1e-12)
+
+
+@pytest.mark.parametrize(("sx", "sign"), [(0.03, 1.0), (-0.03, -1.0)])
+def test_turn_while_moving_yaws_towards_the_stick(sx: float, sign: float) -> None:
+    """Right stick: rho3 > rho4, the left limb pushes back harder, the tip moment is positive and the
+    body yaws clockwise (right, Sec. IV-B). Still a forward thrust."""
+    outputs = one_cycle(GaitCore(CFG), GaitCommand(sx, 0.05))
+    assert (outputs[-1].rho3 - outputs[-1].rho4) * sign > 0.01
+    push, moment = stance_push(CFG, outputs, (2, 3))
+    assert push[0] < -0.05
+    assert moment * sign > 1e-3
+
+
+@pytest.mark.parametrize(("sx", "mode", "sign"), [(-0.05, GaitMode.TURN_LEFT, -1.0), (0.05, GaitMode.TURN_RIGHT, 1.0)])
+def test_in_place_turning(sx: float, mode: GaitMode, sign: float) -> None:
+    """Sec. IV-C: Limbs 2-4 circle in phase; left: clockwise about each +Z (x = rho cos wt,
+    y = rho sin(wt + pi)). The three stance chords 2 rho (-Y_j) are 120 deg apart: no net push; the tip
+    moment is negative, so the body yaws anti-clockwise (left). Right is the opposite."""
+    outputs = one_cycle(GaitCore(CFG), GaitCommand(sx, 0.0))
+    assert outputs[-1].mode is mode
+    push, moment = stance_push(CFG, outputs, (1, 2, 3))
+    assert np.max(np.abs(push[:2])) < 1e-12  # horizontal push; z is the sampled stance ends' height
+    assert moment * sign > 1e-3
+    assert outputs[-1].pressures[:3] == (0.5, 0.5, 0.5)
+
+
+@pytest.mark.parametrize(("left", "expected"), [(True, -1.0), (False, 1.0)])
+def test_left_turn_matches_printed_sec_ivc_form(left: bool, expected: float) -> None:
+    """Sec. IV-C prints the left turn as x = rho cos(wt), y = rho sin(wt + pi): theta = -wt. The core's
+    Limb2 angle advances at -2 pi / tau for the left turn and +2 pi / tau for the right one."""
+    core = GaitCore(CFG)
+    command = GaitCommand(-0.06 if left else 0.06, 0.0)
+    state, _ = settle(core, command)
+    for phase in (0.0, 0.2, 0.45, 0.7):
+        _, out = core.step(state._replace(phase=phase), command, 0.0)
+        angle = expected * 2 * math.pi * phase
+        x, y = 0.06 * math.cos(angle), 0.06 * math.sin(angle)
+        if left:
+            assert (x, y) == pytest.approx((0.06 * math.cos(2 * math.pi * phase),
+                                            0.06 * math.sin(2 * math.pi * phase + math.pi)), abs=1e-15)
+        assert math.remainder(out.theta[1] - math.atan2(y, x), 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------------
+# continuity: radii slew, mode cross-fades, CoG fade
+
+
+COMMANDS = st.builds(
+    GaitCommand,
+    sigma_x=st.floats(-0.15, 0.15),
+    sigma_y=st.floats(-0.15, 0.15),
+    cog_shift=st.sampled_from(["auto", "on", "off"]),
+    manoeuvre=st.sampled_from([None, None, None, "correct_left", "correct_right", "lift"]),
+    orientation=st.sampled_from([0, 0, 0, 4, 7]),
+)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(COMMANDS, st.integers(1, 60)), min_size=2, max_size=8), st.sampled_from([0.005, 0.01, 0.02]))
+def test_pressures_never_jump(program: list[tuple[GaitCommand, int]], dt: float) -> None:
+    """Any sequence of stick jumps, mode changes, manoeuvres and remaps: no pressure moves faster than the
+    configuration's bound, and the blend weights stay a partition of one."""
+    core = GaitCore(CFG)
+    limit = pressure_bound_per_second(CFG) * dt * 1.01  # 1 %: second-order terms of one discrete tick
+    state = core.initial_state()
+    previous = rest_pressures(CFG)
+    for command, ticks in program:
+        for _ in range(ticks):
+            state, out = core.step(state, command, dt)
+            assert max(abs(a - b) for a, b in zip(out.pressures, previous, strict=True)) <= limit
+            assert all(0.0 <= w <= 1.0 for w in state.weights)
+            assert sum(state.weights) == pytest.approx(1.0, abs=1e-9)
+            assert 0.0 <= out.phase < 1.0
+            previous = out.pressures
+
+
+def test_bound_is_not_vacuous() -> None:
+    """The continuity bound is far below the pressure change from rest to a full gait, so it is the slew
+    and the cross-fade that keep the pressures continuous, not a loose bound."""
+    _, out = settle(GaitCore(CFG), GaitCommand(0.0, 0.12))
+    gap = max(abs(p - 0.5) for p in out.pressures)
+    assert pressure_bound_per_second(CFG) * 0.01 < gap / 5
+
+
+def test_mode_change_cross_fades_over_blend_time() -> None:
+    core = GaitCore(CFG)
+    state, _ = settle(core, GaitCommand(0.0, 0.08))
+    forward, turn = MODES.index(GaitMode.FORWARD), MODES.index(GaitMode.TURN_LEFT)
+    dt = 0.01
+    steps = round(CFG.gait.blend_time / dt)
+    for k in range(1, steps + 1):
+        state, out = core.step(state, GaitCommand(-0.08, 0.0), dt)
+        assert out.mode is GaitMode.TURN_LEFT
+        assert out.blend == pytest.approx(min(1.0, k * dt / CFG.gait.blend_time), abs=1e-9)
+        assert state.weights[forward] == pytest.approx(1.0 - out.blend, abs=1e-9)
+    assert state.weights[turn] == 1.0 and state.weights[forward] == 0.0
+
+
+def test_radii_slew_at_rho_rate() -> None:
+    core = GaitCore(CFG)
+    state = core.initial_state()
+    dt = 0.01
+    for k in range(1, 80):
+        state, out = core.step(state, GaitCommand(0.0, 0.12), dt)
+        assert out.rho3 == pytest.approx(min(0.11, k * dt * CFG.gait.rho_rate), abs=1e-12)
+
+
+def test_back_to_rest_exactly() -> None:
+    """A centred stick brings every PMA back to exactly the rest pressure (radii and weights reach their
+    targets exactly, not asymptotically)."""
+    core = GaitCore(CFG)
+    state, _ = settle(core, GaitCommand(0.05, 0.1, cog_shift="on"))
+    _, out = settle(core, GaitCommand(), seconds=1.0, state=state)
+    assert out.pressures == rest_pressures(CFG) and out.mode is GaitMode.REST and out.cog_shift == 0.0
+
+
+@settings(max_examples=50)
+@given(st.lists(st.floats(0.0, 0.3), min_size=1, max_size=50))
+def test_phase_advances_by_dt_over_period(steps: list[float]) -> None:
+    core = GaitCore(CFG)
+    state = core.initial_state()
+    for dt in steps:
+        state, out = core.step(state, GaitCommand(0.0, 0.05), dt)
+        assert 0.0 <= out.phase < 1.0
+    expected = math.fsum(steps) / PERIOD
+    assert math.remainder(out.phase - expected, 1.0) == pytest.approx(0.0, abs=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------------
+# CoG shift (Sec. IV-D)
+
+
+def limb1_tip_x(out: GaitOutput) -> float:
+    """x (m, {O_R}) of Limb1's tip from the output's (theta, phi) (eq. 4; Limb1's frame is {O_R})."""
+    return float(tip_positions(CFG, np.array(out.theta), np.array(out.phi))[0, 0])
+
+
+def test_cog_shift_auto_only_for_a_fast_crawl() -> None:
+    """auto: off below gait.cog_shift_threshold (0.09 m), fully on at threshold + ramp (0.11 m), where
+    Limb1's tip leans reach = 0.06 m forward (x = L g(phi) with phi = g^-1(0.06 / L))."""
+    core = GaitCore(CFG)
+    _, slow = settle(core, GaitCommand(0.0, 0.08))  # rho = 0.07
+    assert slow.cog_shift == 0.0 and slow.pressures[:3] == (0.5, 0.5, 0.5)
+    _, fast = settle(core, GaitCommand(0.0, 0.12))  # rho = 0.11
+    assert fast.cog_shift == 1.0
+    assert limb1_tip_x(fast) == pytest.approx(CFG.gait.cog_shift_reach, abs=1e-12)
+    assert float(g(fast.phi[0])) * CFG.module.length == pytest.approx(0.06, abs=1e-12)
+    _, middle = settle(core, GaitCommand(0.0, 0.11))  # rho = 0.10: halfway up the ramp
+    assert middle.cog_shift == pytest.approx(0.5, abs=1e-9)
+
+
+@pytest.mark.parametrize(("sy", "cog", "sign"), [(0.05, "on", 1.0), (-0.05, "on", -1.0), (-0.12, "auto", -1.0)])
+def test_cog_shift_leans_towards_the_direction_of_travel(sy: float, cog: str, sign: float) -> None:
+    _, out = settle(GaitCore(CFG), GaitCommand(0.0, sy, cog_shift=cog))  # type: ignore[arg-type]
+    assert out.cog_shift == 1.0
+    assert limb1_tip_x(out) == pytest.approx(sign * CFG.gait.cog_shift_reach, abs=1e-12)
+
+
+@pytest.mark.parametrize("command", [GaitCommand(0.0, 0.12, cog_shift="off"), GaitCommand(0.1, 0.0, cog_shift="on"),
+                                     GaitCommand(manoeuvre="lift", cog_shift="on")])
+def test_no_cog_shift_when_off_or_not_crawling(command: GaitCommand) -> None:
+    _, out = settle(GaitCore(CFG), command)
+    assert out.cog_shift == 0.0 and out.pressures[:3] == (0.5, 0.5, 0.5)
+
+
+def test_cog_shift_fades_in() -> None:
+    core = GaitCore(CFG)
+    state, _ = settle(core, GaitCommand(0.0, 0.05, cog_shift="off"))
+    dt, previous = 0.01, 0.0
+    for _ in range(100):
+        state, out = core.step(state, GaitCommand(0.0, 0.05, cog_shift="on"), dt)
+        assert 0.0 <= out.cog_shift - previous <= dt / CFG.gait.blend_time + 1e-12
+        previous = out.cog_shift
+    assert previous == 1.0
+
+
+# ---------------------------------------------------------------------------------------------------
+# Sec. V-F manoeuvres
+
+
+def thetas_over(core: GaitCore, command: GaitCommand, limb: int, ticks: int = 60) -> list[float]:
+    state, _ = settle(core, command)
+    values = []
+    for _ in range(ticks):
+        state, out = core.step(state, command, 0.01)
+        values.append(out.theta[limb])
+        assert not any(p != 0.5 for j, p in enumerate(out.pressures) if j // 3 != limb)
+        assert out.mode.value == command.manoeuvre
+    return values
+
+
+@pytest.mark.parametrize(("manoeuvre", "limb", "sense"), [("correct_right", 2, -1.0), ("correct_left", 3, 1.0)])
+def test_correction_circles_one_limb(manoeuvre: str, limb: int, sense: float) -> None:
+    """correct_right: Limb3 counter-clockwise about -Z (clockwise about +Z: theta falls at 2 pi / tau);
+    correct_left: Limb4 the mirror image (theta rises). All other limbs stay straight."""
+    core = GaitCore(CFG)
+    values = thetas_over(core, GaitCommand(manoeuvre=manoeuvre), limb)  # type: ignore[arg-type]
+    steps = [math.remainder(b - a, 2 * math.pi) for a, b in itertools.pairwise(values)]
+    assert steps == pytest.approx([sense * 2 * math.pi * 0.01 / PERIOD] * len(steps), abs=1e-9)
+
+
+def test_lift_pushes_limb2_down() -> None:
+    """lift: Limb2 bent to its stance point (theta = 0) at gait.correction_rho, held: its tip is lower in
+    {O_R} than a straight limb's, by the X_2 component of the bend."""
+    core = GaitCore(CFG)
+    values = thetas_over(core, GaitCommand(manoeuvre="lift"), 1)
+    assert values == [0.0] * len(values)
+    _, out = settle(core, GaitCommand(manoeuvre="lift"))
+    straight = tip_positions(CFG, np.zeros(4), np.zeros(4))[1]
+    bent = tip_positions(CFG, np.array(out.theta), np.array(out.phi))[1]
+    assert bent[2] < straight[2] - 0.05
+    assert out.phi[1] == pytest.approx(phi_oracle(CFG.gait.correction_rho / CFG.module.length), abs=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------------
+# remapping (Sec. V-E)
+
+
+@pytest.mark.parametrize("index", range(len(ORIENTATIONS)))
+def test_remapped_gait_is_the_role_gait_moved_to_the_physical_limbs(index: int) -> None:
+    """In every orientation, each physical limb gets its role's (theta - twist, phi) (oracle:
+    common.remap.remap_configuration of the as-built run) and the pressures of eq. (1) for that."""
+    orientation = ORIENTATIONS[index]
+    base_core, core = GaitCore(CFG), GaitCore(CFG)
+    s0, s = base_core.initial_state(), core.initial_state(orientation=index)
+    program = [GaitCommand(0.03, 0.07, cog_shift="on")] * 70 + [GaitCommand(-0.06, 0.0)] * 30 + [
+        GaitCommand(manoeuvre="correct_left", orientation=index)] * 10
+    for command in program:
+        s0, base = base_core.step(s0, GaitCommand(command.sigma_x, command.sigma_y, command.cog_shift,
+                                                  command.manoeuvre, 0), 0.01)
+        s, out = core.step(s, GaitCommand(command.sigma_x, command.sigma_y, command.cog_shift, command.manoeuvre,
+                                          index), 0.01)
+        assert out.roles == orientation.roles
+        theta, phi = remap_configuration(orientation, np.array(base.theta), np.array(base.phi))
+        np.testing.assert_allclose(out.phi, phi, atol=1e-12)
+        bent = phi > 1e-9
+        miss = np.remainder(np.array(out.theta)[bent] - theta[bent] + math.pi, 2 * math.pi) - math.pi
+        np.testing.assert_allclose(miss, 0.0, atol=1e-12)
+        expected = np.clip(80.0 * pma_lengths(theta, phi, CFG.module.radius) + 0.5, 0.0, 3.0).ravel()
+        np.testing.assert_allclose(out.pressures, expected, atol=1e-12)
+
+
+def test_orientation_change_goes_through_rest() -> None:
+    """A remap during a gait first brings the limbs straight (mode rest, old roles), then switches the
+    roles; pressures stay continuous and the gait resumes in the new orientation."""
+    core = GaitCore(CFG)
+    state, before = settle(core, GaitCommand(0.0, 0.08))
+    target = 5
+    limit = pressure_bound_per_second(CFG) * 0.01 * 1.01
+    previous, switched_at = before.pressures, None
+    for k in range(300):
+        state, out = core.step(state, GaitCommand(0.0, 0.08, orientation=target), 0.01)
+        assert max(abs(a - b) for a, b in zip(out.pressures, previous, strict=True)) <= limit
+        previous = out.pressures
+        if out.roles == ORIENTATIONS[target].roles and switched_at is None:
+            switched_at = k
+            assert out.pressures == rest_pressures(CFG)
+        if switched_at is None:
+            assert out.mode is GaitMode.REST and out.roles == ORIENTATIONS[0].roles
+    assert switched_at is not None and switched_at >= round(CFG.gait.blend_time / 0.01) - 1
+    assert out.mode is GaitMode.FORWARD and state.orientation == target and out.rho3 > 0.05
+
+
+# ---------------------------------------------------------------------------------------------------
+# bad input
+
+
+@pytest.mark.parametrize("dt", [-0.01, math.nan, math.inf])
+def test_bad_dt_is_rejected(dt: float) -> None:
+    core = GaitCore(CFG)
+    with pytest.raises(ValueError, match="dt"):
+        core.step(core.initial_state(), GaitCommand(), dt)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"sigma_x": math.nan},
+        {"sigma_y": math.inf},
+        {"sigma_x": "0.1"},
+        {"cog_shift": "maybe"},
+        {"manoeuvre": "backflip"},
+        {"orientation": 12},
+        {"orientation": -1},
+        {"orientation": 1.0},
+        {"orientation": True},
+    ],
+)
+def test_bad_command_is_rejected(kwargs: dict[str, object]) -> None:
+    with pytest.raises(ValueError, match="GaitCommand"):
+        GaitCommand(**kwargs)  # type: ignore[arg-type]
+
+
+def test_out_of_range_stick_is_clamped() -> None:
+    core = GaitCore(CFG)
+    state = core.initial_state()
+    a = core.step(state, GaitCommand(3.0, -7.0), 0.3)
+    b = core.step(state, GaitCommand(0.12, -0.12), 0.3)
+    assert a == b
+
+
+def test_bad_initial_state_arguments() -> None:
+    core = GaitCore(CFG)
+    with pytest.raises(ValueError, match="orientation"):
+        core.initial_state(orientation=12)
+    with pytest.raises(ValueError, match="phase"):
+        core.initial_state(phase=1.0)
