@@ -43,6 +43,7 @@ import argparse
 import base64
 import dataclasses
 import errno
+import io
 import json
 import logging
 import math
@@ -340,8 +341,8 @@ class _Counters:
     by_kind: dict[str, int] = field(default_factory=dict)
 
 
-_Item = tuple[int, str, str, bytes]
-"""(log time ns, kind, key, payload)."""
+_Item = tuple[int, str, str, bytes, str]
+"""(log time ns, kind, key, payload, Zenoh encoding or "")."""
 
 
 class Recorder:
@@ -425,6 +426,8 @@ class Recorder:
         """
         if self._thread is not None:
             return self
+        if self._closing:
+            raise RecordingError("this recorder was closed; make a new one")
         try:
             from mcap.writer import CompressionType, Writer
         except ImportError as exc:
@@ -438,6 +441,9 @@ class Recorder:
             except OSError as exc:
                 raise RecordingError(f"cannot create {self.path}: {exc.strerror or exc}") from None
             self._owns_stream = True
+        elif isinstance(self._output, io.RawIOBase):
+            # Buffered here rather than inside mcap's Writer, so that flush() reaches the raw stream.
+            self._stream = io.BufferedWriter(self._output)
         else:
             self._stream = self._output  # type: ignore[assignment]
         compression = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
@@ -515,7 +521,7 @@ class Recorder:
 
     # -- producer side (Zenoh threads) ---------------------------------------------------------------
 
-    def offer(self, key: str, payload: bytes, kind: str | None = None) -> bool:
+    def offer(self, key: str, payload: bytes, kind: str | None = None, encoding: str = "") -> bool:
         """Queue one message (never blocks, never raises); False if it was dropped (queue full or stopped)."""
         if kind is None:
             kind = kind_of_key(key, self.robot_id)
@@ -529,7 +535,7 @@ class Recorder:
                 self.counters.dropped += 1
                 return False
             # The stamp is taken under the lock so queue order and log-time order are the same.
-            self._queue.append((self._clock(), kind, key, payload))
+            self._queue.append((self._clock(), kind, key, payload, encoding))
             self._queued_bytes += len(payload)
         self._wake.set()
         return True
@@ -538,7 +544,7 @@ class Recorder:
         try:
             if str(sample.kind) == "SampleKind.DELETE":
                 return
-            self.offer(str(sample.key_expr), sample.payload.to_bytes())
+            self.offer(str(sample.key_expr), sample.payload.to_bytes(), encoding=str(sample.encoding))
         except Exception:  # Zenoh swallows callback exceptions: count them instead
             self._callback_errors += 1
 
@@ -602,18 +608,19 @@ class Recorder:
         except OSError as exc:
             self._fail(exc)
 
-    def _channel(self, kind: str, key: str) -> int:
+    def _channel(self, kind: str, key: str, encoding: str) -> int:
         ident = self._channels.get((kind, key))
         if ident is None:
             topic = f"{key}#raw" if kind == KIND_RAW else key
+            # The Zenoh encoding of the key's first sample, so a replay publishes with the same one.
             ident = self._writer.register_channel(
                 topic=topic, message_encoding="json", schema_id=self._schema_ids[_SCHEMA_OF_KIND[kind]],
-                metadata={"key": key, "kind": kind})
+                metadata={"key": key, "kind": kind, "zenoh_encoding": encoding})
             self._channels[(kind, key)] = ident
         return int(ident)
 
     def _write(self, item: _Item) -> None:
-        log_time, kind, key, payload = item
+        log_time, kind, key, payload, encoding = item
         if self._error is not None:
             self.counters.lost += 1
             return
@@ -622,7 +629,7 @@ class Recorder:
         else:
             written_kind, data = convert(kind, payload)
         try:
-            channel = self._channel(written_kind, key)
+            channel = self._channel(written_kind, key, encoding)
             self._writer.add_message(channel_id=channel, log_time=log_time, publish_time=log_time, data=data,
                                      sequence=self.counters.written & 0xFFFFFFFF)
         except OSError as exc:
@@ -735,6 +742,8 @@ class RecordedMessage:
     """Arrival order in the recording."""
     data: bytes
     """The JSON message as recorded."""
+    encoding: str = ""
+    """The Zenoh encoding the key's first sample carried ("" if unknown)."""
 
     def payload(self) -> bytes:
         """The exact bytes that were received on Zenoh."""
@@ -840,7 +849,8 @@ def read_recording(
                     summary.messages += 1
                     meta = channel.metadata
                     yield RecordedMessage(key=meta.get("key", channel.topic), kind=meta.get("kind", KIND_RAW),
-                                          log_time=rec.log_time, sequence=seq, data=bytes(rec.data))
+                                          log_time=rec.log_time, sequence=seq, data=bytes(rec.data),
+                                          encoding=meta.get("zenoh_encoding", ""))
                 elif isinstance(rec, Metadata):
                     summary.metadata[rec.name] = dict(rec.metadata)
                 elif isinstance(rec, Footer):
@@ -969,6 +979,7 @@ def main(argv: list[str]) -> int:
                             flush_interval=args.flush_interval, fsync=not args.no_fsync,
                             queue_bytes=int(args.queue_mb * 2**20), compression=args.compression,
                             metadata={"command": "tetra record " + " ".join(argv)})
+        recorder.open()  # file errors before touching the network
     except (ValueError, RecordingError) as exc:
         print(f"tetra record: {exc}", file=sys.stderr)
         return 2

@@ -143,15 +143,20 @@ class Replayer:
         zero = int(meta["started_ns"]) if "started_ns" in meta else (first.log_time if first else 0)
         return robot, zero
 
-    def _publisher(self, key: str, kind: str) -> Any:
+    def _publisher(self, message: RecordedMessage, key: str) -> Any:
         pub = self._publishers.get(key)
         if pub is None:
             import zenoh
 
-            if kind == KIND_MAP:  # as the edge does: never queue old maps
-                pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP)
+            options: dict[str, Any] = {"congestion_control": zenoh.CongestionControl.DROP}
+            if message.encoding:
+                options["encoding"] = zenoh.Encoding(message.encoding)
+            # The quality of service the edge uses (robot_edge/transport.py): maps low, never queued.
+            if message.kind == KIND_MAP:
+                options["priority"] = zenoh.Priority.DATA_LOW
             else:
-                pub = self.session.declare_publisher(key, express=True)
+                options.update(priority=zenoh.Priority.INTERACTIVE_HIGH, express=True)
+            pub = self.session.declare_publisher(key, **options)
             self._publishers[key] = pub
         return pub
 
@@ -222,7 +227,7 @@ class Replayer:
                     key = _rename(key, source, target)
                     if message.kind == KIND_STATE:
                         payload = _rename_payload(payload, target, "robot")
-                self._publisher(key, message.kind).put(payload)
+                self._publisher(message, key).put(payload)
                 stats.published += 1
                 stats.by_kind[message.kind] = stats.by_kind.get(message.kind, 0) + 1
                 last_rec = message.log_time

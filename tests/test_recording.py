@@ -1,0 +1,513 @@
+"""Recording to MCAP: every message in order, exact payloads, crash and full-disk tolerance, schemas.
+
+The helpers at the top (a loopback Zenoh pair and a synthetic, protocol-valid session) are shared with
+tests/test_replay.py and tests/test_report.py.
+"""
+
+from __future__ import annotations
+
+import errno
+import io
+import json
+import math
+import random
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import msgpack
+import numpy as np
+import pytest
+
+from common import keys, mapcodec, protocol
+from robot_edge.recording import (
+    KIND_LIVELINESS,
+    KIND_MAP,
+    KIND_RAW,
+    KIND_STATE,
+    Recorder,
+    RecordingError,
+    RecordingSummary,
+    convert,
+    json_schemas,
+    read_recording,
+    restore_payload,
+)
+
+ROBOT = "rec1"
+
+# ---------------------------------------------------------------------------------------------------
+# shared helpers
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def loopback_config(*, listen: str | None = None, connect: str | None = None) -> Any:
+    """A peer config on 127.0.0.1 with every kind of scouting off, so nothing leaks off the machine."""
+    import zenoh
+
+    config = zenoh.Config()
+    config.insert_json5("mode", '"peer"')
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("scouting/gossip/enabled", "false")
+    config.insert_json5("listen/endpoints", json.dumps([listen] if listen else []))
+    if connect:
+        config.insert_json5("connect/endpoints", json.dumps([connect]))
+    return config
+
+
+def wait_for(condition: Any, timeout: float = 20.0) -> bool:
+    """Poll ``condition`` until true or ``timeout`` s (generous: the machine is shared)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.005)
+    return bool(condition())
+
+
+def sim_pose_payload(t: float, x: float, y: float, yaw: float, top_limb: int) -> bytes:
+    """A ground-truth pose message (msgpack map) like the simulation's: position, rotation, top limb."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    rotation = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    return bytes(msgpack.packb({"schema": 1, "time": t, "position": [x, y, 0.1], "rotation": rotation,
+                                "top_limb": top_limb}, use_bin_type=True))
+
+
+def map_payload(seq: int, t: float, rng: np.random.Generator) -> bytes:
+    """A real codec message: a textured disparity map of 80x60 with some invalid pixels."""
+    disparity = (rng.integers(16 * 4, 16 * 40, size=(60, 80))).astype(np.int16)
+    disparity[rng.random((60, 80)) < 0.2] = -16
+    return mapcodec.encode_map(disparity, sequence=seq, capture_time=t, focal_px=200.0, baseline_m=0.06,
+                               min_disparity=0, num_disparities=64,
+                               nearest=mapcodec.Nearest(0.5 + 0.1 * math.sin(t), 40.0, 30.0))
+
+
+def session_messages(robot: str = ROBOT, seconds: float = 2.0, *, seed: int = 7, topple_at: float | None = 1.2,
+                     ) -> list[tuple[float, str, bytes]]:
+    """A protocol-valid drive: (time s, key, payload) sorted by time.
+
+    Intents at 50 Hz (stick forward then turning), states at 100 Hz (gait radii following the stick,
+    pressures by limb, loop statistics, intent echo), maps at 30 Hz, simulated pose at 50 Hz moving
+    forward and turning, with a topple (top limb 1 -> 4) at ``topple_at``.
+    """
+    rng = np.random.default_rng(seed)
+    out: list[tuple[float, str, bytes]] = []
+    n_int = int(seconds * 50)
+    for i in range(n_int):
+        t = i / 50
+        sx = 0.0 if t < seconds / 2 else 0.06
+        intent = protocol.Intent(seq=i, sent=1000.0 + t, console_id="op", epoch=3, sigma_x=sx, sigma_y=0.1,
+                                 estop=False, cog_shift="auto")
+        out.append((t, keys.intent(robot), protocol.encode_intent(intent)))
+    for i in range(int(seconds * 100)):
+        t = i / 100 + 0.003
+        rho = min(0.12, 0.05 * t)
+        phase = (t / 2.0) % 1.0
+        pressures = tuple(float(np.clip(0.5 + 0.8 * math.sin(2 * math.pi * phase + k), 0.0, 3.0)) for k in range(12))
+        topple = topple_at is not None and t >= topple_at
+        echo_seq = max(0, int(t * 50) - 1)
+        state = protocol.RobotState(
+            robot_id=robot, seq=i, time=50.0 + t, pressures=pressures,
+            gait=protocol.GaitStatus(mode="forward" if t < seconds / 2 else "turn_right", rho3=rho, rho4=rho * 0.8,
+                                     phase=phase, orientation=5 if topple else 0,
+                                     roles=(4, 2, 1, 3) if topple else (1, 2, 3, 4)),
+            pose=protocol.PoseStatus(top_limb=4 if topple else 1, suggested_orientation=5 if topple else 0),
+            safety=protocol.SafetyStatus(state="running", watchdog_tripped=False, intent_age=0.004,
+                                         lease_holder="op"),
+            intent=protocol.IntentEcho(seq=echo_seq, epoch=3, sent=1000.0 + echo_seq / 50, console_id="op"),
+            loop=protocol.LoopStats(rate=100.0, ticks=i, window=100, period_mean=0.01,
+                                    jitter_p50=float(abs(rng.normal(0, 1e-4))),
+                                    jitter_p99=float(abs(rng.normal(4e-4, 1e-4))),
+                                    jitter_max=float(abs(rng.normal(8e-4, 2e-4))), work_p99=2e-4, overruns=i // 150),
+            devices=protocol.DeviceStatus(regulator="sim", camera={"fps": 60.0}, vision={"fps": 30.0}),
+        )  # fmt: skip
+        out.append((t, keys.state(robot), protocol.encode_state(state)))
+    for i in range(int(seconds * 30)):
+        t = i / 30 + 0.007
+        out.append((t, keys.disparity(robot), map_payload(i, 50.0 + t, rng)))
+    for i in range(int(seconds * 50)):
+        t = i / 50 + 0.001
+        yaw = 0.0 if t < seconds / 2 else -0.3 * (t - seconds / 2)
+        top = 4 if topple_at is not None and t >= topple_at else 1
+        out.append((t, keys.sim_pose(robot), sim_pose_payload(t, 0.02 * t, 0.005 * t * t, yaw, top)))
+    out.sort(key=lambda m: m[0])
+    return out
+
+
+def record_directly(path: Path, messages: list[tuple[float, str, bytes]], **options: Any) -> dict[str, Any]:
+    """Record ``messages`` through Recorder.offer (no Zenoh); returns the recorder's final status."""
+    recorder = Recorder(path, ROBOT, **options).open()
+    for _, key, payload in messages:
+        assert recorder.offer(key, payload)
+    return recorder.close()
+
+
+@pytest.fixture()
+def zenoh_pair() -> Iterator[tuple[Any, Any]]:
+    """(publisher side, recorder side): two peers over tcp/127.0.0.1 on a free port."""
+    import zenoh
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with zenoh.open(loopback_config(listen=endpoint)) as a, zenoh.open(loopback_config(connect=endpoint)) as b:
+        yield a, b
+
+
+def read_all(path: Path) -> tuple[list[Any], RecordingSummary]:
+    summary = RecordingSummary()
+    return list(read_recording(path, summary=summary)), summary
+
+
+# ---------------------------------------------------------------------------------------------------
+# tests
+
+
+def test_zenoh_session_is_recorded_completely_and_in_order(tmp_path: Path, zenoh_pair: tuple[Any, Any]) -> None:
+    publisher, recorder_session = zenoh_pair
+    path = tmp_path / "run.mcap"
+    recorder = Recorder(path, ROBOT, flush_interval=0.1).start(recorder_session)
+    probe = f"{keys.robot_prefix(ROBOT)}/probe"
+    # Wait until the subscription has reached the publisher's side before the real traffic starts.
+    assert wait_for(lambda: (publisher.put(probe, b"\x80"), recorder.counters.received > 0)[1])
+    token = publisher.liveliness().declare_token(keys.robot_liveliness(ROBOT))
+    messages = session_messages(seconds=1.0)
+    for i, (_, key, payload) in enumerate(messages):
+        publisher.put(key, payload)
+        if i % 20 == 0:
+            time.sleep(0.002)  # let the loopback link drain; loss would be Zenoh's, not ours to test
+    garbage = b"\xc1 not msgpack"
+    publisher.put(keys.state(ROBOT), garbage)
+    assert wait_for(lambda: any(k == KIND_RAW for k in recorder.counters.by_kind))
+    token.undeclare()
+    assert wait_for(lambda: recorder.counters.by_kind.get(KIND_LIVELINESS, 0) >= 2)
+    status = recorder.close()
+    assert status["error"] is None and status["dropped"] == 0
+
+    recorded, summary = read_all(path)
+    assert summary.complete and summary.error is None
+    data = [(m.key, m.payload()) for m in recorded if m.key != probe and m.kind != KIND_LIVELINESS]
+    assert data == [(k, p) for _, k, p in messages] + [(keys.state(ROBOT), garbage)]
+    assert [m.kind for m in recorded if m.payload() == garbage] == [KIND_RAW]
+    alive = [m.json()["alive"] for m in recorded if m.kind == KIND_LIVELINESS]
+    assert alive == [True, False]
+    times = [m.log_time for m in recorded]
+    assert times == sorted(times)
+    assert [m.sequence for m in recorded] == list(range(len(recorded)))
+    encodings = {m.key: m.encoding for m in recorded}
+    assert encodings[keys.state(ROBOT)]  # the Zenoh encoding travels with the channel
+
+
+def test_standard_mcap_reader_opens_the_file_with_schemas(tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+
+    path = tmp_path / "run.mcap"
+    messages = session_messages(seconds=0.5)
+    record_directly(path, messages)
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        assert summary.statistics.message_count == len(messages)
+        topics = {c.topic for c in summary.channels.values()}
+        assert topics == {keys.intent(ROBOT), keys.state(ROBOT), keys.disparity(ROBOT), keys.sim_pose(ROBOT)}
+        for channel in summary.channels.values():
+            assert channel.message_encoding == "json"
+            schema = summary.schemas[channel.schema_id]
+            assert schema.encoding == "jsonschema"
+            json.loads(schema.data)
+        n = sum(1 for _ in reader.iter_messages())
+    assert n == len(messages)
+
+
+def _conforms(value: Any, schema: dict[str, Any]) -> bool:
+    """A small JSON Schema check (type, properties, required, items): enough for our inferred schemas."""
+    kinds = schema.get("type")
+    if kinds is not None:
+        kinds = [kinds] if isinstance(kinds, str) else kinds
+        actual = ("null" if value is None else "boolean" if isinstance(value, bool) else "integer"
+                  if isinstance(value, int) else "number" if isinstance(value, float) else "string"
+                  if isinstance(value, str) else "array" if isinstance(value, list) else "object")  # fmt: skip
+        if actual not in kinds and not (actual == "integer" and "number" in kinds):
+            return False
+    if isinstance(value, dict):
+        props = schema.get("properties", {})
+        if any(k not in value for k in schema.get("required", [])):
+            return False
+        if props and any(k not in props for k in value):
+            return False
+        return all(_conforms(v, props[k]) for k, v in value.items() if k in props)
+    if isinstance(value, list) and "items" in schema:
+        return all(_conforms(v, schema["items"]) for v in value)
+    return True
+
+
+def test_recorded_json_conforms_to_the_channel_schemas(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    record_directly(path, session_messages(seconds=0.5))
+    schemas = {name: json.loads(data) for name, data in json_schemas().items()}
+    by_kind = {"intent": "tetra.Intent", "state": "tetra.RobotState", "map": "tetra.DisparityMap",
+               "msgpack": "tetra.Message"}
+    recorded, _ = read_all(path)
+    assert {m.kind for m in recorded} == set(by_kind)
+    for m in recorded:
+        assert _conforms(m.json(), schemas[by_kind[m.kind]]), (m.kind, m.json())
+    # and the schema is not vacuous: a state with a wrong field type does not conform
+    state = next(m.json() for m in recorded if m.kind == KIND_STATE)
+    state["pressures"] = "high"
+    assert not _conforms(state, schemas["tetra.RobotState"])
+
+
+def test_map_header_is_decoded_and_payload_kept_exactly(tmp_path: Path) -> None:
+    rng = np.random.default_rng(1)
+    payload = map_payload(42, 12.5, rng)
+    kind, data = convert(KIND_MAP, payload)
+    obj = json.loads(data)
+    header, _ = mapcodec.decode_map(payload)
+    assert obj["header"]["sequence"] == header.sequence == 42
+    assert obj["header"]["nearest_m"] == pytest.approx(header.nearest_m)
+    assert obj["header"]["valid_fraction"] == pytest.approx(header.valid_fraction)
+    assert restore_payload(kind, data) == payload
+    # a corrupt map keeps its bytes and says why its header was not read
+    broken = payload[:-3] + bytes([payload[-3] ^ 0xFF]) + payload[-2:]
+    kind, data = convert(KIND_MAP, broken)
+    assert json.loads(data)["header"] is None and "CRC" in json.loads(data)["header_error"]
+    assert restore_payload(kind, data) == broken
+
+
+@pytest.mark.parametrize("payload", [b"", b"\xc1", msgpack.packb([1, 2]), msgpack.packb({"schema": 99}),
+                                     msgpack.packb({"schema": 1, "seq": float("nan")}),
+                                     msgpack.packb({"b": b"\x00bytes"}, use_bin_type=True),
+                                     msgpack.packb({"x": 1.5}, use_single_float=True)])
+def test_malformed_or_inexact_messages_are_kept_byte_for_byte(payload: bytes) -> None:
+    for kind in ("state", "intent", "msgpack"):
+        written, data = convert(kind, payload)
+        if written != KIND_RAW:
+            # only a valid generic map may be written as JSON, and then it must restore exactly
+            assert kind == "msgpack"
+        assert restore_payload(written, data) == payload
+
+
+class _FullDisk(io.RawIOBase):
+    """A file that accepts ``capacity`` bytes and then fails every write with ENOSPC, like a full disk."""
+
+    def __init__(self, capacity: int) -> None:
+        self.data = bytearray()
+        self.capacity = capacity
+        self.failures = 0
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, b: Any) -> int:
+        room = self.capacity - len(self.data)
+        chunk = bytes(b)
+        if room <= 0:
+            self.failures += 1
+            raise OSError(errno.ENOSPC, "No space left on device")
+        self.data += chunk[:room]
+        return min(room, len(chunk))
+
+    def tell(self) -> int:
+        return len(self.data)
+
+
+def test_full_disk_is_reported_never_raised_and_the_file_keeps_its_complete_chunks(tmp_path: Path) -> None:
+    disk = _FullDisk(capacity=60_000)
+    recorder = Recorder(disk, ROBOT, chunk_size=4096, flush_interval=0.05).open()  # type: ignore[arg-type]
+    messages = session_messages(seconds=1.0)
+    accepted = [recorder.offer(key, payload) for _, key, payload in messages]
+    assert wait_for(lambda: recorder.error is not None)
+    assert all(recorder.offer(keys.state(ROBOT), b"x") is False for _ in range(3))  # still never raises
+    status = recorder.close()
+    assert status["disk_full"] and "disk full" in status["error"]
+    assert disk.failures >= 1
+    assert status["written"] + status["lost"] + status["dropped"] == status["received"]
+    assert status["written"] < sum(accepted)
+    path = tmp_path / "full.mcap"
+    path.write_bytes(bytes(disk.data))
+    recorded, summary = read_all(path)
+    assert not summary.complete and summary.messages > 0
+    assert [(m.key, m.payload()) for m in recorded] == [(k, p) for _, k, p in messages[: len(recorded)]]
+
+
+class _SlowDisk(io.RawIOBase):
+    """A file whose writes block until released: a stalled disk behind the writer thread."""
+
+    def __init__(self) -> None:
+        self.data = bytearray()
+        self.release = threading.Event()
+        self.blocked = threading.Event()
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, b: Any) -> int:
+        if not self.release.is_set():
+            self.blocked.set()
+            self.release.wait()
+        self.data += bytes(b)
+        return len(b)
+
+    def tell(self) -> int:
+        return len(self.data)
+
+
+def test_a_stalled_disk_fills_the_bounded_queue_then_drops_and_counts(tmp_path: Path) -> None:
+    disk = _SlowDisk()
+    disk.release.set()
+    recorder = Recorder(disk, ROBOT, queue_items=50, chunk_size=1024, flush_interval=0.01).open()  # type: ignore[arg-type]
+    disk.release.clear()
+    messages = session_messages(seconds=1.0)
+    recorder.offer(*messages[0][1:])
+    assert disk.blocked.wait(20.0)  # the writer thread is now stuck in write()
+    results = [recorder.offer(key, payload) for _, key, payload in messages[1:]]
+    assert results.count(True) == 50  # the queue's bound, while nothing leaves it
+    assert recorder.counters.dropped == results.count(False)
+    disk.release.set()
+    status = recorder.close()
+    assert status["error"] is None
+    path = tmp_path / "slow.mcap"
+    path.write_bytes(bytes(disk.data))
+    recorded, summary = read_all(path)
+    assert summary.complete
+    kept = [messages[0][1:]] + [m[1:] for m, ok in zip(messages[1:], results, strict=True) if ok]
+    assert [(m.key, m.payload()) for m in recorded] == kept
+
+
+def _chunk_ends(path: Path) -> list[tuple[int, int]]:
+    """(end offset, last log time) of each chunk, from the mcap library's own index (the oracle)."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    return sorted((c.chunk_start_offset + c.chunk_length, c.message_end_time) for c in summary.chunk_indexes)
+
+
+def test_a_file_cut_at_random_bytes_reads_back_to_its_last_complete_chunk(tmp_path: Path) -> None:
+    path = tmp_path / "full.mcap"
+    messages = session_messages(seconds=1.5)
+    record_directly(path, messages, chunk_size=8192)
+    full, _ = read_all(path)
+    ends = _chunk_ends(path)
+    assert len(ends) >= 8
+    blob = path.read_bytes()
+    rng = random.Random(20261213)
+    cuts = sorted({rng.randrange(0, len(blob)) for _ in range(40)} | {0, 7, 8, 9, ends[0][0], ends[0][0] - 1})
+    cut_path = tmp_path / "cut.mcap"
+    for cut in cuts:
+        cut_path.write_bytes(blob[:cut])
+        try:
+            recorded, summary = read_all(cut_path)
+        except Exception as exc:  # pragma: no cover - the assertion says which cut broke the reader
+            raise AssertionError(f"reader raised at cut {cut}: {exc!r}") from exc
+        complete = [t for end, t in ends if end <= cut]
+        expected = sum(1 for m in full if complete and m.log_time <= complete[-1])
+        assert len(recorded) == expected, f"cut at {cut} of {len(blob)}"
+        assert [(m.key, m.data) for m in recorded] == [(m.key, m.data) for m in full[:expected]]
+        assert not summary.complete
+
+
+def test_a_killed_recorder_process_leaves_a_readable_file(tmp_path: Path) -> None:
+    """kill -9 of a process that records: everything up to the last flushed chunk reads back."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    path = tmp_path / "killed.mcap"
+    code = f"""
+import sys, time
+sys.path.insert(0, {str(Path(__file__).resolve().parents[1])!r})
+from tests.test_recording import session_messages
+from robot_edge.recording import Recorder
+messages = session_messages(seconds=1.0)
+r = Recorder({str(path)!r}, {ROBOT!r}, flush_interval=0.05).open()
+for _, k, p in messages:
+    r.offer(k, p)
+while r.counters.written < len(messages):
+    time.sleep(0.01)
+flushes = r.counters.flushes
+while r.counters.flushes < flushes + 2:  # a flush that began after the last message was written
+    time.sleep(0.01)
+print("flushed", r.counters.written, flush=True)
+time.sleep(60)
+"""
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline() if proc.stdout else ""
+        assert line.startswith("flushed"), line
+        written = int(line.split()[1])
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(30)
+    recorded, summary = read_all(path)
+    assert not summary.complete
+    messages = session_messages(seconds=1.0)
+    assert len(recorded) == written == len(messages)
+    assert [(m.key, m.payload()) for m in recorded] == [(k, p) for _, k, p in messages]
+
+
+def test_refuses_to_overwrite_and_rejects_bad_options(tmp_path: Path) -> None:
+    path = tmp_path / "exists.mcap"
+    path.write_bytes(b"precious")
+    with pytest.raises(RecordingError, match="exists"):
+        Recorder(path, ROBOT).open()
+    assert path.read_bytes() == b"precious"
+    with pytest.raises(RecordingError, match="cannot create"):
+        Recorder(tmp_path / "no" / "dir.mcap", ROBOT).open()
+    with pytest.raises(RecordingError, match="chunk_size"):
+        Recorder(tmp_path / "a.mcap", ROBOT, chunk_size=10)
+    with pytest.raises(RecordingError, match="flush_interval"):
+        Recorder(tmp_path / "a.mcap", ROBOT, flush_interval=float("nan"))
+    with pytest.raises(ValueError, match="robot id"):
+        Recorder(tmp_path / "a.mcap", "bad/id")
+    with pytest.raises(RecordingError, match="cannot open"):
+        list(read_recording(tmp_path / "missing.mcap"))
+
+
+def test_empty_recording_is_a_valid_file(tmp_path: Path) -> None:
+    path = tmp_path / "empty.mcap"
+    status = Recorder(path, ROBOT).open().close()
+    assert status["written"] == 0
+    recorded, summary = read_all(path)
+    assert recorded == [] and summary.complete
+    assert summary.metadata["tetra.recording"]["robot_id"] == ROBOT
+
+
+def test_record_cli_records_until_duration(tmp_path: Path) -> None:
+    from robot_edge.recording import main
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    path = tmp_path / "cli.mcap"
+    stop = threading.Event()
+
+    def publish() -> None:
+        import zenoh
+
+        state = next(p for _, k, p in session_messages(seconds=0.05) if k == keys.state(ROBOT))
+        with zenoh.open(loopback_config(connect=endpoint)) as s:
+            while not stop.is_set():
+                s.put(keys.state(ROBOT), state)
+                time.sleep(0.01)
+
+    thread = threading.Thread(target=publish)
+    thread.start()
+    try:
+        rc = main(["--robot", ROBOT, "-o", str(path), "--duration", "1.5", "--listen", endpoint,
+                   "--no-multicast", "-q"])
+    finally:
+        stop.set()
+        thread.join()
+    assert rc == 0
+    recorded, summary = read_all(path)
+    assert summary.complete and len(recorded) > 0
+    assert summary.metadata["tetra.recording"]["command"].startswith("tetra record --robot")
+    assert main(["--robot", ROBOT, "-o", str(path), "--duration", "1", "-q", "--no-multicast"]) == 2  # exists
