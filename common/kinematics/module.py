@@ -168,6 +168,10 @@ def transform(theta: ArrayLike, phi: ArrayLike, xi: ArrayLike, length: float) ->
 
 _CHEB_DEGREE: Final = 12
 _NEWTON_STEPS: Final = 1
+_SERIES_LIMIT: Final = 1e-3
+"""Below this s, phi = 2 s (1 + s^2 / 3 + 13 s^4 / 45) (the inverted Taylor series of g; the next term,
+0.658 s^7, is below 1e-21 there) replaces the interpolant, which is only absolutely accurate (~1e-16 rad)
+and would lose the relative accuracy of tiny bends (phi = 1e-300 must not come back as 0)."""
 _NEWTON_MIN_SLOPE: Final = 1e-7
 """Below this g'(phi) (within about 3.4e-7 rad of PHI_MAX) the Newton step is skipped: its error from
 the rounding of g, about eps / g', would exceed the interpolant's own error there."""
@@ -211,7 +215,8 @@ def g_inverse(s: ArrayLike, *, saturate: bool = False) -> FloatArray:
     """Eq. (5b): the bending angle phi in [0, PHI_MAX] (rad) with ``(1 - cos phi) / phi = s``.
 
     Vectorised, fixed cost: a degree-12 Chebyshev interpolant of phi(u), u = sqrt(1 - s / G_MAX)
-    (about 3e-9 rad on its own, exact at both ends), then one Newton step on g(phi) = s.
+    (about 3e-9 rad on its own, exact at both ends), then one Newton step on g(phi) = s; for s < 1e-3
+    the inverted Taylor series instead, so that tiny bends keep their relative accuracy.
 
     Accuracy (tests/test_module_kinematics.py, against a 50-digit oracle): within a small multiple of
     the conditioning limit ``eps * s / g'(phi)`` everywhere, i.e. a few ulp for phi up to about 2,
@@ -239,6 +244,8 @@ def g_inverse(s: ArrayLike, *, saturate: bool = False) -> FloatArray:
         slope = g_prime(phi)
         safe = slope > _NEWTON_MIN_SLOPE
         phi = phi - np.where(safe, (g(phi) - ratio) / np.where(safe, slope, 1.0), 0.0)
+    s2 = ratio * ratio
+    phi = np.where(ratio < _SERIES_LIMIT, 2.0 * ratio * (1.0 + s2 * (1.0 / 3.0 + s2 * (13.0 / 45.0))), phi)
     result: FloatArray = np.clip(phi, 0.0, PHI_MAX)
     return result
 
@@ -281,6 +288,9 @@ def g_inverse_scalar(s: float, *, saturate: bool = False) -> float:
                 f"target {s:.6g} L off the module axis; the workspace ends at {G_MAX:.6f} L"
             )
         s = G_MAX
+    if s < _SERIES_LIMIT:
+        s2 = s * s
+        return 2.0 * s * (1.0 + s2 * (1.0 / 3.0 + s2 * (13.0 / 45.0)))
     t = 2.0 * math.sqrt(1.0 - s / G_MAX) - 1.0
     # Clenshaw recurrence for the Chebyshev series.
     b1 = b2 = 0.0
@@ -290,9 +300,6 @@ def g_inverse_scalar(s: float, *, saturate: bool = False) -> float:
     phi = t * b1 - b2 + _CHEB_0
     for _ in range(_NEWTON_STEPS):
         h = 0.5 * phi
-        if h == 0.0:
-            phi = 2.0 * s  # g(phi) = phi/2 + O(phi^3): exact to rounding below 1e-8
-            break
         sin_h = math.sin(h)
         sinc_half = sin_h / h
         slope = math.cos(h) * sinc_half - 0.5 * sinc_half * sinc_half  # sinc(phi) - sinc(phi/2)^2 / 2
