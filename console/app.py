@@ -1,0 +1,327 @@
+"""``tetra console``: the operator's Textual TUI (Sec. V: drive the robot from its depth map).
+
+The app is a thin view over a :class:`console.link.Link`: the link sends intents at a fixed rate from
+its own thread and keeps the newest state and map; the app polls it on two timers (maps at
+``map_poll_hz``, text panels at 10 Hz), so Zenoh never calls into Textual and a burst of maps never
+queues up: only the newest is decoded and drawn. Key presses change the operator's levels
+(``console.controls.OperatorControls``) or push the keyboard stick; nothing here blocks.
+
+The app takes its link as a parameter so tests run it against an in-process edge over loopback Zenoh,
+or against a scripted fake for snapshots.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections import deque
+from collections.abc import Callable
+from pathlib import Path
+from typing import ClassVar
+
+from textual.app import App, ComposeResult
+from textual.binding import Binding, BindingType
+from textual.containers import Horizontal, Vertical
+from textual.widgets import Footer, Static
+
+from common.config import DEFAULT_CONFIG, RobotConfig
+from common.keys import check_robot_id
+from console.config import ConsoleConfig, ConsoleConfigError
+from console.input.keyboard import KeyboardStick
+from console.link import Link, LinkStatus
+from console.screens import HelpScreen, ManoeuvreScreen, RemapScreen
+from console.widgets.depth_view import DepthFrame, DepthPanel
+from console.widgets.pressure_bars import PressureBars
+from console.widgets.status import LinkPanel, RobotPanel, online
+from console.widgets.stick_view import StickView
+
+DRAWN_WINDOW = 2.0
+"""s. Window over which the drawn-map rate is measured."""
+
+
+class TetraConsole(App[int]):
+    """The operator console. ``link`` is started on mount and closed on exit."""
+
+    CSS_PATH = "app.tcss"
+    ENABLE_COMMAND_PALETTE = False
+    TITLE = "tetra console"
+
+    BINDINGS: ClassVar[list[BindingType]] = [
+        Binding("up,w", "stick('up')", "stick", key_display="↑↓←→"),
+        Binding("down,s", "stick('down')", "stick", show=False),
+        Binding("left,a", "stick('left')", "stick", show=False),
+        Binding("right,d", "stick('right')", "stick", show=False),
+        Binding("space", "stop", "stop"),
+        Binding("e", "estop", "E-STOP"),
+        Binding("r", "reset", "reset"),
+        Binding("t", "control", "control"),
+        Binding("c", "cog_shift", "CoG"),
+        Binding("m", "remap", "remap"),
+        Binding("o", "manoeuvre", "correct"),
+        Binding("g", "colormap", "colours", show=False),
+        Binding("question_mark,f1", "help", "help", key_display="?"),
+        Binding("q", "quit", "quit"),
+    ]
+
+    def __init__(
+        self,
+        link: Link,
+        *,
+        robot_id: str,
+        settings: ConsoleConfig | None = None,
+        robot_config: RobotConfig | None = None,
+        map_poll_hz: float = 60.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        super().__init__()
+        self.link = link
+        self.robot_id = robot_id
+        self.settings = settings or ConsoleConfig()
+        self.robot_config = robot_config or DEFAULT_CONFIG
+        self.map_poll_hz = map_poll_hz
+        self.clock = clock
+        self._drawn: deque[float] = deque(maxlen=256)
+        self._configured_from_robot = False
+        self.last_status: LinkStatus | None = None
+        self.maps_drawn = 0
+        c = self.settings.console
+        self.depth = DepthPanel(max_range=c.max_range, colormap=c.colormap, near_warning=c.near_warning, id="depth")
+        self.stick_view = StickView(self.robot_config.joystick, self.robot_config.gait, id="stick")
+        self.pressures = PressureBars(p_max=self.robot_config.pressure.p_max, rest=self.robot_config.pressure.offset,
+                                      id="pressures")
+        self.robot_panel = RobotPanel(id="robot")
+        self.link_panel = LinkPanel(id="link")
+
+    # -- layout --------------------------------------------------------------------------------------
+    def compose(self) -> ComposeResult:
+        yield Static(f"tetra console · robot [b]{self.robot_id}[/b]", id="title")
+        with Horizontal(id="body"):
+            yield self.depth
+            with Vertical(id="right"):
+                with Vertical(id="stick-box", classes="panel"):
+                    yield self.stick_view
+                with Vertical(id="pressure-box", classes="panel"):
+                    yield self.pressures
+        with Vertical(id="status", classes="panel"):
+            yield self.robot_panel
+            yield self.link_panel
+        yield Footer()
+
+    def on_mount(self) -> None:
+        self.query_one("#depth").border_title = "depth map (left eye)"
+        self.query_one("#stick-box").border_title = "stick (Fig. 5)"
+        self.query_one("#pressure-box").border_title = "pressures (bar) by limb · role"
+        self.query_one("#status").border_title = "robot · link"
+        self.stick_view.input_name = self.link.stick.name
+        self.depth.clear()
+        self.link.start()
+        self.set_interval(1.0 / self.map_poll_hz, self.poll_map)
+        self.set_interval(0.1, self.poll_status)
+        self.poll_status()
+
+    def on_unmount(self) -> None:
+        self.link.close()
+
+    # -- polling the link (UI thread) ----------------------------------------------------------------
+    def poll_map(self) -> None:
+        """Draw the newest map if one arrived (only the newest: no backlog)."""
+        frame = self.link.take_map()
+        if frame is None:
+            return
+        self.depth.show(DepthFrame(frame.depth, frame.nearest, frame.header.sequence))
+        self.maps_drawn += 1
+        self._drawn.append(self.clock())
+
+    def drawn_rate(self) -> float:
+        """Hz. Maps drawn per second over the last DRAWN_WINDOW."""
+        cutoff = self.clock() - DRAWN_WINDOW
+        return sum(1 for t in self._drawn if t >= cutoff) / DRAWN_WINDOW
+
+    def poll_status(self) -> None:
+        """Refresh the text panels, the stick and the pressures from one link snapshot."""
+        status = self.link.status()
+        self.last_status = status
+        robot_config = getattr(self.link, "robot_config", None)
+        if robot_config is not None and not self._configured_from_robot:
+            self._configured_from_robot = True
+            self.robot_config = robot_config
+            self.stick_view.configure(robot_config.joystick, robot_config.gait)
+            self.pressures.p_max = robot_config.pressure.p_max
+        self.stick_view.show(status.stick)
+        self.robot_panel.show(status)
+        self.link_panel.show(status, self.drawn_rate())
+        state = status.state
+        fresh = online(status)
+        if state is None:
+            self.pressures.show(None, (1, 2, 3, 4), stale=True)
+        else:
+            self.pressures.show(state.pressures, state.gait.roles, stale=not fresh)
+        if not status.robot_alive:
+            self.depth.clear()
+        self.set_class(not fresh, "-offline")
+        self.set_class(state is not None and state.safety.estop_latched, "-estop")
+
+    # -- actions -------------------------------------------------------------------------------------
+    def action_stick(self, key: str) -> None:
+        stick = self.link.stick
+        if isinstance(stick, KeyboardStick):
+            stick.press(key, time.monotonic())
+        else:
+            self.notify(f"the stick is the {stick.name}; keys do not move it", timeout=2)
+
+    def action_stop(self) -> None:
+        stick = self.link.stick
+        if isinstance(stick, KeyboardStick):
+            stick.stop(time.monotonic())
+        self.link.controls.stop()
+
+    def action_estop(self) -> None:
+        self.link.controls.engage_estop()
+        self.action_stop()
+        self.notify("E-STOP sent: latched until reset (r)", severity="error", timeout=4)
+
+    def action_reset(self) -> None:
+        self.action_stop()  # the edge resets only with the stick centred
+        self.link.controls.reset()
+        status = self.last_status
+        if status is not None and not status.holds_control:
+            self.notify("only the console holding control can reset (t to take it)", severity="warning")
+
+    def action_control(self) -> None:
+        want = not self.link.controls.view().want_control
+        self.link.controls.set_want_control(want)
+        self.notify("asking for control" if want else "releasing control", timeout=2)
+
+    def action_cog_shift(self) -> None:
+        mode = self.link.controls.cycle_cog_shift()
+        self.notify(f"CoG shift: {mode}", timeout=2)
+
+    def action_colormap(self) -> None:
+        c = self.depth
+        name = "turbo" if c.legend.colormap == "grey" else "grey"
+        c.legend.colormap = name
+        c.legend.refresh()
+        c.image.set_colormap(name)
+
+    def action_help(self) -> None:
+        self.push_screen(HelpScreen())
+
+    def action_remap(self) -> None:
+        status = self.last_status
+        state = status.state if status is not None else None
+        current = state.gait.orientation if state is not None else self.link.controls.view().orientation
+        suggested = state.pose.suggested_orientation if state is not None else None
+        top = state.pose.top_limb if state is not None else None
+
+        def chosen(index: int | None) -> None:
+            if index is None:
+                return
+            self.link.controls.set_orientation(index)
+            latest = self.last_status
+            if latest is None or not latest.holds_control:
+                self.notify("remap is applied only by the console holding control (t)", severity="warning")
+            else:
+                self.notify(f"remapped to orientation {index}", timeout=3)
+
+        self.push_screen(RemapScreen(current, suggested, top), chosen)
+
+    def action_manoeuvre(self) -> None:
+        def chosen(name: str | None) -> None:
+            if name is None:
+                return
+            self.link.controls.set_manoeuvre(name or None)
+            self.notify(f"manoeuvre: {name or 'stopped'}", timeout=2)
+
+        self.push_screen(ManoeuvreScreen(), chosen)
+
+
+# -- command line ----------------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="tetra console",
+        description="The operator console: drive a tetra robot over Zenoh from its depth map (Textual TUI).",
+    )
+    parser.add_argument("--robot", help="robot id (its Zenoh namespace tetra/<id>/); default from the config")
+    parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                        help="Zenoh endpoint to connect to, e.g. tcp/192.168.1.20:7447 (repeatable)")
+    parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to listen on")
+    parser.add_argument("--mode", choices=("peer", "client"), help="Zenoh mode (default peer)")
+    parser.add_argument("--config", type=Path, help="console TOML file (see docs/console.md)")
+    parser.add_argument("--robot-config", type=Path, help="robot TOML (stick range, dead zone) until the robot answers")
+    parser.add_argument("--input", choices=("keyboard", "gamepad", "daq", "replay"), help="stick input")
+    parser.add_argument("--track", help="stick track CSV for --input replay")
+    parser.add_argument("--console-id", help="this console's id (default <hostname>-<pid>)")
+    parser.add_argument("--rate", type=float, help="intent rate in Hz (default 50)")
+    parser.add_argument("--watch", action="store_true", help="do not ask for control at start")
+    return parser
+
+
+def settings_from_args(args: argparse.Namespace) -> ConsoleConfig:
+    """The console settings: the TOML file (if any) with the command-line options on top."""
+    import dataclasses
+
+    config = ConsoleConfig.load(args.config) if args.config else ConsoleConfig()
+    c, z, i = config.console, config.zenoh, config.input
+    if args.robot:
+        c = dataclasses.replace(c, robot=args.robot)
+    if args.console_id:
+        c = dataclasses.replace(c, console_id=args.console_id)
+    if args.rate is not None:
+        c = dataclasses.replace(c, rate_hz=args.rate)
+    if args.watch:
+        c = dataclasses.replace(c, take_control=False)
+    if args.connect:
+        z = dataclasses.replace(z, connect=tuple(args.connect))
+    if args.listen:
+        z = dataclasses.replace(z, listen=tuple(args.listen))
+    if args.mode:
+        z = dataclasses.replace(z, mode=args.mode)
+    if args.input:
+        i = dataclasses.replace(i, kind=args.input)
+    if args.track:
+        i = dataclasses.replace(i, replay=dataclasses.replace(i.replay, path=args.track))
+    # the dataclasses validate themselves again on replace
+    return ConsoleConfig(console=c, zenoh=z, input=i)
+
+
+def main(argv: list[str]) -> int:
+    """``tetra console --robot <id> [--connect <endpoint>]``: run the TUI until the operator quits."""
+    args = build_parser().parse_args(argv)
+    try:
+        settings = settings_from_args(args)
+        check_robot_id(settings.console.robot)
+        robot_config = DEFAULT_CONFIG
+        if args.robot_config:
+            import tomllib
+
+            with open(args.robot_config, "rb") as f:
+                data = tomllib.load(f)
+            robot_config = RobotConfig.from_mapping(data.get("robot", data))
+    except (ConsoleConfigError, ValueError, OSError) as exc:
+        print(f"tetra console: {exc}", file=sys.stderr)
+        return 2
+
+    from console.controls import OperatorControls
+    from console.input import open_input
+    from console.link import ZenohLink
+
+    try:
+        stick = open_input(settings.input, robot_config.joystick)
+    except ValueError as exc:
+        print(f"tetra console: {exc}", file=sys.stderr)
+        return 2
+    link = ZenohLink(
+        settings.console.robot,
+        settings.console.resolved_console_id,
+        settings.zenoh,
+        stick,
+        rate_hz=settings.console.rate_hz,
+        controls=OperatorControls(want_control=settings.console.take_control),
+    )
+    app = TetraConsole(link, robot_id=settings.console.robot, settings=settings, robot_config=robot_config)
+    try:
+        app.run()
+    finally:
+        link.close()  # idempotent: the app closed it already unless it failed to start
+    return 0

@@ -1,0 +1,148 @@
+"""Text panels: the robot (gait, phase, remap, safety, control) and the link (liveliness, ages, rates).
+
+Both render from one :class:`console.link.LinkStatus` snapshot, so what they show is consistent. When
+the robot is offline the last known robot values stay visible, dimmed and marked as such, so the
+operator knows what the robot was doing when the link went.
+"""
+
+from __future__ import annotations
+
+from rich.text import Text
+from textual.widgets import Static
+
+from common.remap import ORIENTATIONS
+from console.link import LinkStatus
+from console.widgets.stick_view import bar
+
+STATE_STALE = 0.5
+"""s. A state older than this is shown as stale even while the robot's token is present."""
+
+
+def _ms(seconds: float | None) -> str:
+    return "—" if seconds is None else f"{seconds * 1000:.0f} ms" if seconds < 10 else f"{seconds:.0f} s"
+
+
+def online(status: LinkStatus) -> bool:
+    """The robot is reachable: its token is present and its state is fresh."""
+    return status.robot_alive and status.state_age is not None and status.state_age < STATE_STALE
+
+
+class RobotPanel(Static):
+    """Gait mode and phase, rho3/rho4, CoG shift, top limb and orientation, safety and control."""
+
+    DEFAULT_CSS = """
+    RobotPanel { height: auto; width: 1fr; }
+    """
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__(**kwargs)  # type: ignore[arg-type]
+        self.status: LinkStatus | None = None
+
+    def show(self, status: LinkStatus) -> None:
+        self.status = status
+        self.refresh()
+
+    def render(self) -> Text:
+        st = self.status
+        text = Text()
+        if st is None or st.state is None:
+            text.append("robot: no state received yet", style="dim")
+            return text
+        s = st.state
+        dim = "" if online(st) else "dim"
+        g, sf, pose = s.gait, s.safety, s.pose
+        if not online(st):
+            text.append(f"last known ({_ms(st.state_age)} ago)  ", style="bold yellow")
+        text.append("gait ", style="dim")
+        text.append(f"{g.mode:<13}", style=f"bold {dim}")
+        text.append(f" phase {bar(g.phase, 1.0, 10)} {g.phase:.2f}", style=dim)
+        text.append(f"  ρ3 {g.rho3:.3f} ρ4 {g.rho4:.3f} m", style=dim)
+        text.append(f"  CoG shift {g.cog_shift:.2f} ({st.controls.cog_shift})", style=dim)
+        text.append("\n")
+        o = ORIENTATIONS[g.orientation]
+        text.append("top limb ", style="dim")
+        text.append(f"L{pose.top_limb}" if pose.top_limb is not None else "?", style=f"bold {dim}")
+        text.append(f"  orientation {g.orientation} (top L{o.top_limb}, front L{o.front_limb})", style=dim)
+        if pose.suggested_orientation is not None and pose.suggested_orientation != g.orientation:
+            so = ORIENTATIONS[pose.suggested_orientation]
+            text.append(f"  ⚠ toppled? robot suggests {so.index} (top L{so.top_limb}): press m",
+                        style="bold yellow")
+        if st.controls.manoeuvre:
+            text.append(f"  manoeuvre {st.controls.manoeuvre}", style="bold magenta")
+        text.append("\n")
+        if sf.estop_latched:
+            text.append(f" E-STOP LATCHED (by {sf.estop_source or '?'}) ", style="bold white on red")
+            text.append(" r: reset ", style="dim")
+        elif st.controls.estop:
+            text.append(" E-STOP SENT ", style="bold white on red")
+        else:
+            text.append("e-stop off", style="green")
+        text.append(f"  safety {sf.state}", style=dim)
+        text.append("  watchdog ")
+        text.append("TRIPPED" if sf.watchdog_tripped else "ok", style="bold yellow" if sf.watchdog_tripped else "green")
+        text.append("  control ", style="dim")
+        if sf.lease_holder is None:
+            text.append("free", style="yellow")
+        elif sf.lease_holder == st.console_id:
+            text.append("this console", style="bold green")
+        else:
+            text.append(f"{sf.lease_holder} (watching)", style="bold yellow")
+        if st.controls.want_control and sf.lease_holder != st.console_id:
+            text.append(" – asking", style="dim")
+        if sf.notice:
+            text.append(f"\nnotice: {sf.notice}", style="yellow")
+        if s.errors:
+            text.append(f"\nerror: {s.errors[-1]}", style="red")
+        return text
+
+
+class LinkPanel(Static):
+    """Connected or not (liveliness), state and map age, map rate, round trip, rejections, drops."""
+
+    DEFAULT_CSS = """
+    LinkPanel { height: auto; width: 1fr; }
+    """
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__(**kwargs)  # type: ignore[arg-type]
+        self.status: LinkStatus | None = None
+        self.drawn_rate = 0.0
+
+    def show(self, status: LinkStatus, drawn_rate: float) -> None:
+        self.status, self.drawn_rate = status, drawn_rate
+        self.refresh()
+
+    def render(self) -> Text:
+        st = self.status
+        text = Text()
+        if st is None:
+            return text
+        if online(st):
+            text.append(" ONLINE ", style="bold black on green")
+        elif st.robot_alive:
+            text.append(" NO STATE ", style="bold black on yellow")
+        else:
+            text.append(" OFFLINE ", style="bold white on red")
+            text.append(" robot gone, reconnecting…" if st.robot_seen else " waiting for the robot…", style="yellow")
+        text.append(f"  session {st.session}", style="dim" if st.session == "open" else "bold red")
+        text.append(f"  state {_ms(st.state_age)}  map {_ms(st.map_age)}")
+        text.append(f"  maps {st.map_rate:4.1f}/s drawn {self.drawn_rate:4.1f}/s")
+        text.append("\n")
+        text.append(f"cmd round trip {_ms(st.round_trip)}  map latency {_ms(st.map_latency)}")
+        text.append(f"  sent {st.intents_sent}")
+        rejected = st.state.rejected if st.state is not None else {}
+        total = sum(rejected.values())
+        text.append("  rejected ", style="dim")
+        if total:
+            detail = ", ".join(f"{k} {v}" for k, v in sorted(rejected.items()) if v)
+            text.append(f"{total} ({detail})", style="bold yellow")
+        else:
+            text.append("0")
+        c = st.counters
+        dropped = c.get("state_malformed", 0) + c.get("map_malformed", 0)
+        text.append("  dropped ", style="dim")
+        text.append(f"state {c.get('state_malformed', 0)} map {c.get('map_malformed', 0)}",
+                    style="bold yellow" if dropped else "")
+        if c.get("callback_errors", 0) or c.get("send_errors", 0):
+            text.append(f"  errors cb {c.get('callback_errors', 0)} send {c.get('send_errors', 0)}", style="bold red")
+        return text
