@@ -42,20 +42,24 @@ class SimConfig:
     ITV3050 responds in about 0.1 s; the tubing adds some)."""
     limb_stiffness: float = 1.0
     """Scale on the hinge stiffness and damping below (1 = nominal). The locomotion study varies it +-25 %."""
-    hinge_kp: float = 60.0
-    """N m/rad. Position-servo stiffness of one hinge. Chosen so a ground limb carrying a third of the robot's
-    weight (about 2 N at 0.2 m) sags by well under a degree per hinge (see docs/simulation.md)."""
-    hinge_kv: float = 0.6
-    """N m s/rad. Position-servo damping of one hinge (critically damps a link against the armature)."""
-    hinge_armature: float = 2e-4
+    hinge_kp: float = 150.0
+    """N m/rad. Position-servo stiffness of one hinge. Chosen so the limbs carry the robot as the real ones
+    do: standing, the hub sits about 2 mm lower than a rigid robot's (contact included), a limb held out
+    sideways sags about 1 mm at the tip, and forward crawling does not hinge on the exact stiffness
+    (docs/simulation.md; at 60 N m/rad the forward speed at a 1.5 s period fell to 2 mm/s)."""
+    hinge_kv: float = 1.0
+    """N m s/rad. Position-servo damping of one hinge: about critical for a limb's root joint, which
+    carries the whole limb (2 sqrt(kp m L^2 / 3) = 1.3 N m s/rad)."""
+    hinge_armature: float = 4e-4
     """kg m^2. Rotor-like inertia added to every hinge. The distal links alone are so light (about 10 g)
-    that a stiff servo on them would need a step below 0.1 ms; the armature keeps a 1 ms step stable and
-    leaves the whole-body dynamics (hub and limb masses) untouched."""
+    that a stiff servo on them would need a step below 0.1 ms; the armature keeps a 1 ms step stable
+    (sqrt(kp / armature) dt = 0.6) and leaves the whole-body dynamics (hub and limb masses) untouched."""
     ground_friction: float = 0.8
-    """Sliding friction coefficient of the floor (the paper's carpet; not measured in the paper)."""
+    """Sliding friction coefficient of the floor and obstacles against the limbs' shells (the paper's
+    carpet; not measured in the paper)."""
     tip_friction: float = 1.2
-    """Sliding friction coefficient of the limb tips (the paper adds friction tape to the tips, Sec. VI-B).
-    MuJoCo uses the larger of the two surfaces' coefficients for a contact."""
+    """Sliding friction coefficient of a taped limb tip on any surface (the paper adds friction tape to
+    the tips, Sec. VI-B). The tip geoms have contact priority, so this is the tip contacts' coefficient."""
     hub_radius: float = 0.03
     """m. Radius of the sphere standing in for the 3D-printed tetrahedral joint (collision and inertia)."""
     imu_noise: float = 0.0
@@ -123,6 +127,9 @@ class SimCameraConfig:
     """m. Near clipping plane of the render."""
     far: float = 10.0
     """m. Far clipping plane of the render."""
+    calibration_file: str = ""
+    """Where the simulated camera writes its (ideal) calibration on connect, in the vision pipeline's file
+    format; relative paths are relative to the robot's TOML file. Empty: do not write one."""
 
     def __post_init__(self) -> None:
         check_range("camera.fps", self.fps, 0.0, 240.0, lo_open=True)
@@ -137,6 +144,8 @@ class SimCameraConfig:
         check_range("camera.mount_height", self.mount_height, 0.0, 0.5)
         check_range("camera.near", self.near, 0.0, 1.0, lo_open=True)
         check_range("camera.far", self.far, self.near, 1e4, lo_open=True)
+        if not isinstance(self.calibration_file, str):
+            raise ConfigError(f"camera.calibration_file = {self.calibration_file!r}: expected a path string")
 
     @property
     def focal_px(self) -> float:

@@ -37,6 +37,12 @@ FloatArray = NDArray[np.float64]
 ROBOT_COLLISION: Final = 'contype="1" conaffinity="2"'
 """Collision bits of every robot geom: it touches the world (group 2), never itself."""
 
+SHELL_FRICTION: Final = 0.1
+"""Friction coefficient given to the limbs' plastic shells and the hub. MuJoCo takes the larger of two
+geoms' coefficients, so a shell touching the floor or an obstacle gets the world's ``ground_friction``;
+the taped tips have priority 1, so a tip contact gets ``tip_friction`` whatever the surface (the paper's
+friction tape on carpet). Both are what the locomotion study varies."""
+
 LIMB_COLOURS: Final = ("0.20 0.45 0.90 1", "0.90 0.25 0.20 1", "0.95 0.80 0.15 1", "0.25 0.70 0.30 1")
 """Tip colours of Limbs 1-4 (blue, red, yellow, green), so renders show which limb is where (Fig. 9)."""
 
@@ -95,7 +101,7 @@ def spawn_height(robot: RobotConfig, sim: SimConfig, floor_height: float) -> flo
 def _limb_xml(robot: RobotConfig, sim: SimConfig, cam: SimCameraConfig | None, limb: int) -> str:
     """The bodies of one limb (index 0..3), to be nested in the hub body."""
     n = sim.links_per_limb
-    length, radius, mass = robot.module.length, robot.module.diameter / 2.0, robot.module.mass
+    length, mass = robot.module.length, robot.module.mass
     full, half = length / n, length / (2.0 * n)
     base = limb_base_transforms(robot)[limb]
     hinge_limit = 1.5 * PHI_MAX / n  # room for overshoot under load; the servo targets stay within PHI_MAX / n
@@ -112,8 +118,9 @@ def _limb_xml(robot: RobotConfig, sim: SimConfig, cam: SimCameraConfig | None, l
         z0 = half if k == 0 else full
         ind = pad + "  " * (depth + 1)
         lines.append(f'{ind[:-2]}<body name="limb{j}_link{k}" pos="0 0 {z0:.9g}">')
-        lines.append(f'{ind}<joint name="limb{j}_j{k}x" class="hinge" axis="1 0 0" range="{-hinge_limit:.6f} {hinge_limit:.6f}"/>')
-        lines.append(f'{ind}<joint name="limb{j}_j{k}y" class="hinge" axis="0 1 0" range="{-hinge_limit:.6f} {hinge_limit:.6f}"/>')
+        limits = f'range="{-hinge_limit:.6f} {hinge_limit:.6f}"'
+        lines.append(f'{ind}<joint name="limb{j}_j{k}x" class="hinge" axis="1 0 0" {limits}/>')
+        lines.append(f'{ind}<joint name="limb{j}_j{k}y" class="hinge" axis="0 1 0" {limits}/>')
         cls = "tip" if k == n - 1 else "limb"
         rgba = f' rgba="{LIMB_COLOURS[limb]}"' if k == n - 1 else ""
         lines.append(
@@ -182,12 +189,15 @@ def build_mjcf(robot: RobotConfig, sim: SimConfig, world: World, camera: SimCame
     <quality shadowsize="0"/>
   </visual>
   <default>
+    <default class="env">
+      <geom friction="{sim.ground_friction:.9g} 0.005 0.0001"/>
+    </default>
     <default class="limb">
       <geom type="capsule" size="{radius:.9g}" {ROBOT_COLLISION} condim="3"
-            friction="{sim.ground_friction:.9g} 0.005 0.0001" rgba="0.85 0.85 0.82 1"/>
+            friction="{SHELL_FRICTION} 0.005 0.0001" rgba="0.85 0.85 0.82 1"/>
     </default>
     <default class="tip">
-      <geom type="capsule" size="{radius:.9g}" {ROBOT_COLLISION} condim="3"
+      <geom type="capsule" size="{radius:.9g}" {ROBOT_COLLISION} condim="3" priority="1"
             friction="{sim.tip_friction:.9g} 0.005 0.0001"/>
     </default>
     <default class="hinge">
@@ -200,8 +210,8 @@ def build_mjcf(robot: RobotConfig, sim: SimConfig, world: World, camera: SimCame
   <asset>{world.assets}  </asset>
   <worldbody>
 {world.bodies}    <body name="hub" pos="{x0:.9g} {y0:.9g} {hub_z:.9g}">
-{freejoint}      <geom name="hub" type="sphere" size="{sim.hub_radius:.9g}" mass="{robot.hub_mass:.9g}" {ROBOT_COLLISION}
-            rgba="0.3 0.3 0.3 1"/>
+{freejoint}      <geom name="hub" type="sphere" size="{sim.hub_radius:.9g}" mass="{robot.hub_mass:.9g}"
+            {ROBOT_COLLISION} friction="{SHELL_FRICTION} 0.005 0.0001" rgba="0.3 0.3 0.3 1"/>
       <site name="imu" size="0.005"/>
       <camera name="chase" mode="trackcom" pos="-0.9 -0.9 0.8" xyaxes="0.707 -0.707 0 0.4 0.4 0.82"/>
 {limbs}

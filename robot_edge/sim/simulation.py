@@ -396,7 +396,7 @@ class Simulation:
         lay = self.layout
         if lay.free_qpos < 0:
             raise ValueError("place: this simulation has a fixed base")
-        from robot_edge.sim.model import _quat_from_matrix, spawn_height
+        from robot_edge.sim.model import quat_from_matrix, spawn_height
 
         c, s = math.cos(yaw), math.sin(yaw)
         r = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) if rotation is None else np.asarray(rotation)
@@ -406,3 +406,35 @@ class Simulation:
             self.data.qpos[lay.free_qpos + 3 : lay.free_qpos + 7] = quat_from_matrix(r)
             self.data.qvel[:] = 0.0
             self._mj.mj_forward(self.model, self.data)
+
+
+SHARED_KEY = "simulation"
+"""Key of the one :class:`Simulation` in the edge's ``shared`` dict (the regulator driver and the camera
+render and drive the same world)."""
+
+
+def shared_simulation(
+    shared: dict[str, object],
+    robot: RobotConfig,
+    sim: SimConfig | None = None,
+    camera: SimCameraConfig | None = None,
+    *,
+    threaded: bool = True,
+) -> Simulation:
+    """The simulation in ``shared[SHARED_KEY]``, created from these settings if there is none yet.
+
+    Whichever simulated device connects first builds the world; a later one with different settings gets
+    the existing world and a warning (open the regulator driver, which carries the [sim] table, first).
+    """
+    existing = shared.get(SHARED_KEY)
+    if existing is not None:
+        if not isinstance(existing, Simulation):
+            raise TypeError(f"shared[{SHARED_KEY!r}] holds a {type(existing).__name__}, not a Simulation")
+        if sim is not None and sim != existing.config:
+            log.warning("a simulated device asked for %s but the shared world was built with %s", sim, existing.config)
+        if camera is not None and camera != existing.camera_config:
+            log.warning("the shared world's cameras were built with %s, not %s", existing.camera_config, camera)
+        return existing
+    created = Simulation(robot, sim, camera, threaded=threaded)
+    shared[SHARED_KEY] = created
+    return created

@@ -17,22 +17,25 @@ from typing import Final
 
 from robot_edge.sim.config import WORLD_NAMES
 
-ENV_COLLISION: Final = 'contype="2" conaffinity="1"'
-"""Collision bits of every environment geom (the robot's are contype=1, conaffinity=2)."""
+ENV_COLLISION: Final = 'class="env" contype="2" conaffinity="1"'
+"""Default class (its friction is the configured ground friction) and collision bits of every environment
+geom (the robot's are contype=1, conaffinity=2)."""
 
 _ASSETS: Final = """
-    <texture name="carpet" type="2d" builtin="checker" rgb1="0.42 0.36 0.30" rgb2="0.30 0.26 0.22"
-             mark="random" markrgb="0.85 0.80 0.70" random="0.25" width="512" height="512"/>
-    <material name="carpet" texture="carpet" texrepeat="12 12" texuniform="true" reflectance="0"/>
-    <texture name="crate" type="2d" builtin="checker" rgb1="0.75 0.55 0.25" rgb2="0.35 0.22 0.10"
-             mark="random" markrgb="0.95 0.95 0.90" random="0.3" width="256" height="256"/>
-    <material name="crate" texture="crate" texrepeat="6 6" texuniform="true"/>
-    <texture name="wall" type="2d" builtin="checker" rgb1="0.55 0.60 0.70" rgb2="0.20 0.25 0.35"
-             mark="random" markrgb="1 1 1" random="0.3" width="256" height="256"/>
-    <material name="wall" texture="wall" texrepeat="8 8" texuniform="true"/>
+    <texture name="carpet" type="2d" builtin="flat" rgb1="0.40 0.34 0.28" mark="random" random="0.45"
+             markrgb="0.85 0.80 0.70" width="1024" height="1024"/>
+    <material name="carpet" texture="carpet" texrepeat="0.5 0.5" texuniform="true" reflectance="0"/>
+    <texture name="crate" type="2d" builtin="flat" rgb1="0.70 0.50 0.22" mark="random" random="0.4"
+             markrgb="0.15 0.08 0.02" width="512" height="512"/>
+    <material name="crate" texture="crate" texrepeat="1 1" texuniform="true"/>
+    <texture name="wall" type="2d" builtin="flat" rgb1="0.45 0.52 0.65" mark="random" random="0.4"
+             markrgb="0.95 0.95 1.0" width="512" height="512"/>
+    <material name="wall" texture="wall" texrepeat="1 1" texuniform="true"/>
     <texture name="sky" type="skybox" builtin="gradient" rgb1="0.55 0.65 0.80" rgb2="0.15 0.15 0.20"
              width="256" height="256"/>
 """
+"""Random-dot textures (about 2 mm dots on the floor, 2 mm on obstacles): block matching needs texture,
+and unlike a checkerboard a random pattern has no period for the matcher to alias on."""
 
 
 @dataclass(frozen=True)
@@ -99,10 +102,12 @@ def obstacle_course(gap_width: float = 0.30) -> World:
     )
 
 
-def ledge(height: float = 0.25, edge_x: float = 0.12) -> World:
-    """An elevated floor ``height`` m high whose edge is ``edge_x`` m ahead of the robot (Fig. 9).
+def ledge(height: float = 0.25, edge_x: float = 0.16) -> World:
+    """An elevated floor ``height`` m high whose edge is ``edge_x`` m ahead of the robot's centre (Fig. 9).
 
-    The platform spans x in [-1.5, edge_x]; the carpet below continues beyond the edge.
+    The platform spans x in [-1.5, edge_x]; the carpet below continues beyond the edge. With the default
+    the robot starts at the brink: Limb2 (0.23 m long in plan) reaches out over the edge and rests on it,
+    the centre of mass is still 160 mm behind it, and a few gait cycles forward take it over.
     """
     half_len = (edge_x + 1.5) / 2.0
     extra = _box("platform", (edge_x - half_len, 0.0, height / 2.0), (half_len, 1.0, height / 2.0), "crate")

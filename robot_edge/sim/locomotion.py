@@ -1,0 +1,173 @@
+"""Drive the simulated robot with the gait core and measure what the physics makes of it.
+
+This is the harness the locomotion tests and ``bench/sim_locomotion.py`` share: a stick (or manoeuvre)
+command goes through :class:`common.gait.GaitCore` at a fixed control rate, the 12 pressures go to the
+simulation exactly as the edge would send them, and the ground truth is sampled to measure
+
+- the displacement in the robot's own starting frame (+X forward, +Y left, on the floor),
+- the heading change (unwrapped, anti-clockwise positive, so clockwise is negative),
+- the body tilt (angle of Limb1's axis from the vertical) and tipping events (tilt above a threshold),
+- the static stability margin of the centre of mass over the simulated contact points, whenever at
+  least three limbs touch the floor (:func:`common.kinematics.mass.stability_margin`),
+- the fraction of time each tip is off the floor (the swing half of a stiff limb lifts it).
+
+Nothing here is scripted motion: the only inputs to the physics are the 12 pressures.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from common.gait import GaitCommand, GaitCore, GaitState
+from common.kinematics.mass import stability_margin, support_polygon
+from common.kinematics.robot import LIMB_COUNT
+from robot_edge.sim.simulation import Pose, Simulation
+
+FloatArray = NDArray[np.float64]
+
+TIP_THRESHOLD_DEG = 30.0
+"""deg. A tilt of Limb1's axis from the vertical beyond this counts as a tipping event (the robot as built
+tilts by about 5-15 degrees while crawling; 30 degrees is well on the way to falling onto its side)."""
+
+
+@dataclass
+class Trial:
+    """What one run of the gait did to the robot."""
+
+    command: GaitCommand
+    seconds: float
+    """s. Simulated duration of the commanded gait (after the settling time)."""
+    period: float
+    """s. Gait period used."""
+    start: Pose
+    end: Pose
+    forward: float = 0.0
+    """m. Displacement of the hub along the starting heading (+X of the starting {O_R} on the floor)."""
+    lateral: float = 0.0
+    """m. Displacement to the left of the starting heading."""
+    heading_change: float = 0.0
+    """rad. Accumulated (unwrapped) heading change, anti-clockwise positive."""
+    max_tilt: float = 0.0
+    """rad. Largest angle of Limb1's axis from the world vertical."""
+    mean_tilt: float = 0.0
+    """rad. Mean angle of Limb1's axis from the vertical."""
+    tipping_events: int = 0
+    """Times the tilt rose above TIP_THRESHOLD_DEG (with 5 degrees of hysteresis)."""
+    min_margin: float = math.inf
+    """m. Smallest static stability margin seen while at least three limbs touched the floor."""
+    mean_margin: float = math.nan
+    """m. Mean of that margin."""
+    lift_fraction: FloatArray = field(default_factory=lambda: np.zeros(LIMB_COUNT))
+    """Per limb, fraction of samples in which its tip link did not touch the world."""
+    final_upright: float = 1.0
+    """World z component of Limb1's axis at the end (1 = upright as built)."""
+
+    @property
+    def speed(self) -> float:
+        """m/s. Net planar displacement per second."""
+        return math.hypot(self.forward, self.lateral) / self.seconds
+
+    @property
+    def forward_speed(self) -> float:
+        """m/s. Displacement along the starting heading per second (negative = backward)."""
+        return self.forward / self.seconds
+
+    @property
+    def turn_rate(self) -> float:
+        """rad/s. Heading change per second (negative = clockwise)."""
+        return self.heading_change / self.seconds
+
+    def summary(self) -> str:
+        """One line for logs and benchmark tables."""
+        return (
+            f"fwd {self.forward * 1000:+7.1f} mm  lat {self.lateral * 1000:+6.1f} mm  "
+            f"v {self.forward_speed * 1000:+5.1f} mm/s  dpsi {math.degrees(self.heading_change):+6.1f} deg  "
+            f"tilt max {math.degrees(self.max_tilt):4.1f} deg  tips {self.tipping_events}  "
+            f"margin min {self.min_margin * 1000:+6.1f} mm"
+        )
+
+
+def run_gait(
+    sim: Simulation,
+    command: GaitCommand,
+    seconds: float,
+    *,
+    control_rate: float = 50.0,
+    settle: float = 0.5,
+    core: GaitCore | None = None,
+    state: GaitState | None = None,
+    sample_every: int = 5,
+) -> Trial:
+    """Run ``command`` through the gait core for ``seconds`` of simulated time and measure the result.
+
+    ``settle`` seconds at rest pressures come first so the robot stands still on the floor. The gait
+    core ticks at ``control_rate`` Hz (the paper's Simulink model: 50 Hz); the simulation is stepped in
+    between as fast as the CPU allows. Measurements are taken every ``sample_every`` control ticks.
+    """
+    core = core if core is not None else GaitCore(sim.robot)
+    state = state if state is not None else core.initial_state(orientation=command.orientation)
+    if settle > 0.0:
+        sim.set_pressures(sim.rest_pressures)
+        sim.run_for(settle)
+    dt = 1.0 / control_rate
+    steps_per_tick = max(1, round(dt / sim.config.timestep))
+    ticks = max(1, round(seconds / dt))
+    start = sim.pose()
+    heading0 = start.heading
+    prev_heading = heading0
+    unwrapped = 0.0
+    tilts: list[float] = []
+    margins: list[float] = []
+    lifted = np.zeros(LIMB_COUNT)
+    samples = 0
+    tipping = 0
+    tipped = False
+    threshold = math.radians(TIP_THRESHOLD_DEG)
+    for tick in range(ticks):
+        state, out = core.step(state, command, dt)
+        sim.set_pressures(out.pressures)
+        sim.step(steps_per_tick)
+        if tick % sample_every:
+            continue
+        pose = sim.pose()
+        dpsi = (pose.heading - prev_heading + math.pi) % (2.0 * math.pi) - math.pi
+        unwrapped += dpsi
+        prev_heading = pose.heading
+        tilt = math.acos(max(-1.0, min(1.0, float(pose.rotation[2, 2]))))
+        tilts.append(tilt)
+        if not tipped and tilt > threshold:
+            tipping += 1
+            tipped = True
+        elif tipped and tilt < threshold - math.radians(5.0):
+            tipped = False
+        contacts = sim.tip_contacts()
+        lifted += ~contacts
+        samples += 1
+        if int(contacts.sum()) >= 3:
+            tips = sim.tip_positions()[contacts, :2]
+            com = sim.centre_of_mass()[:2]
+            margins.append(float(stability_margin(com, support_polygon(tips))))
+    end = sim.pose()
+    delta = end.position - start.position
+    c, s = math.cos(heading0), math.sin(heading0)
+    return Trial(
+        command=command,
+        seconds=ticks * dt,
+        period=sim.robot.gait.period,
+        start=start,
+        end=end,
+        forward=float(c * delta[0] + s * delta[1]),
+        lateral=float(-s * delta[0] + c * delta[1]),
+        heading_change=unwrapped,
+        max_tilt=max(tilts) if tilts else 0.0,
+        mean_tilt=float(np.mean(tilts)) if tilts else 0.0,
+        tipping_events=tipping,
+        min_margin=min(margins) if margins else math.inf,
+        mean_margin=float(np.mean(margins)) if margins else math.nan,
+        lift_fraction=lifted / max(samples, 1),
+        final_upright=float(end.rotation[2, 2]),
+    )
