@@ -87,6 +87,7 @@ Manoeuvre = Literal["correct_left", "correct_right", "lift"]
 """Sec. V-F orientation-correction manoeuvres (see :class:`GaitMode`)."""
 
 _COG_CHOICES: Final = get_args(CogShift)
+_ORIENTATION_COUNT: Final = len(ORIENTATIONS)
 _MANOEUVRE_CHOICES: Final = get_args(Manoeuvre)
 
 MODES: Final = tuple(GaitMode)
@@ -145,10 +146,13 @@ class GaitCommand:
     """Index into :data:`common.remap.ORIENTATIONS`: which physical limb plays which role (Sec. V-E)."""
 
     def __post_init__(self) -> None:
-        for name in ("sigma_x", "sigma_y"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-                raise ValueError(f"GaitCommand.{name} = {value!r}: expected a finite number")
+        # Built for every intent on the robot side: the common case (two floats, defaults) is checked
+        # first with cheap exact-type tests; anything else takes the full checks below.
+        sx, sy = self.sigma_x, self.sigma_y
+        if not (type(sx) is float and type(sy) is float and math.isfinite(sx) and math.isfinite(sy)):
+            for name, value in (("sigma_x", sx), ("sigma_y", sy)):
+                if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+                    raise ValueError(f"GaitCommand.{name} = {value!r}: expected a finite number")
         if self.cog_shift not in _COG_CHOICES:
             raise ValueError(f"GaitCommand.cog_shift = {self.cog_shift!r}: allowed values are {_COG_CHOICES}")
         if self.manoeuvre is not None and self.manoeuvre not in _MANOEUVRE_CHOICES:
@@ -156,8 +160,8 @@ class GaitCommand:
                 f"GaitCommand.manoeuvre = {self.manoeuvre!r}: allowed values are None and {_MANOEUVRE_CHOICES}"
             )
         o = self.orientation
-        if isinstance(o, bool) or not isinstance(o, int) or not 0 <= o < len(ORIENTATIONS):
-            raise ValueError(f"GaitCommand.orientation = {o!r}: expected an integer 0..{len(ORIENTATIONS) - 1}")
+        if type(o) is not int or not 0 <= o < _ORIENTATION_COUNT:
+            raise ValueError(f"GaitCommand.orientation = {o!r}: expected an integer 0..{_ORIENTATION_COUNT - 1}")
 
 
 class GaitState(NamedTuple):
@@ -282,6 +286,23 @@ class GaitCore:
             for o in ORIENTATIONS
         )
         self._roles = tuple(o.roles for o in ORIENTATIONS)
+        # Per orientation and mode, the limbs that mode bends: (role - 2, physical limb index, sense,
+        # offset - twist), so that outside a cross-fade a tick touches only the limbs that move.
+        self._plans: tuple[tuple[tuple[tuple[int, int, float, float], ...], ...], ...] = tuple(
+            tuple(
+                tuple(
+                    (k, limbs[k + 1], path[0], path[1] - twists[k + 1])
+                    for k, path in enumerate(mode_paths)
+                    if path is not None
+                )
+                for mode_paths in self._paths
+            )
+            for limbs, twists, _, _ in self._orientations
+        )
+        self._rest = rest_pressures(config)
+        # One-entry memo of the joystick map: the stick changes at the intent rate, not every tick.
+        self._last_stick: tuple[float, float] = (math.nan, math.nan)
+        self._last_decision = self._rest_decision
 
     # -----------------------------------------------------------------------------------------------
 
@@ -313,7 +334,12 @@ class GaitCore:
         elif command.manoeuvre is not None:
             decision = self._manoeuvre_targets[command.manoeuvre]
         else:
-            decision = decide(command.sigma_x, command.sigma_y, self.config.joystick, self._rho_max)
+            stick = (command.sigma_x, command.sigma_y)
+            if stick == self._last_stick:
+                decision = self._last_decision
+            else:
+                decision = decide(stick[0], stick[1], self.config.joystick, self._rho_max)
+                self._last_stick, self._last_decision = stick, decision
         mode = decision.mode
 
         # 3. radii slew at rho_rate
@@ -358,90 +384,76 @@ class GaitCore:
 
     def _output(self, state: GaitState) -> GaitOutput:
         """Steps 4-6 of the tick: tip targets, remapping, eqs. (5) and (1), the pressure map."""
-        limbs, twists, twist_cos, twist_sin = self._orientations[state.orientation]
+        orientation = state.orientation
+        limbs, twists, twist_cos, twist_sin = self._orientations[orientation]
         angle = _TWO_PI * state.phase
         weights = state.weights
         radii = state.radii
-        paths = self._paths
-        # The modes that contribute on this tick: one outside a cross-fade.
         active = _MODE_INDEX[state.mode]
-        if weights[active] == 1.0:
-            contributing: list[tuple[float, tuple[_Path, _Path, _Path]]] = [(1.0, paths[active])]
-        else:
-            contributing = [(w, paths[m]) for m, w in enumerate(weights) if w > 0.0]
-        radius, gain, offset = self._radius, self._gain, self._offset
-        p_min, p_max = self._p_min, self._p_max
-        inv_length, solver, use_cache, cache = self._inv_length, self._phi_solver, self._use_cache, self._phi_cache
-        pressures = [0.0] * 12
-        saturated = [False] * 12
-        thetas = [0.0] * 4
-        phis = [0.0] * 4
+        # Bent limbs as (physical limb, tip radius r, cos theta, sin theta, theta), theta physical (eq. 5a).
+        bent: list[tuple[int, float, float, float, float]] = []
         cog = state.cog
-        blended = len(contributing) > 1
-        for role in range(_ROLE_LIMBS):
-            # 4. the role-frame target: polar (r, theta) outside a cross-fade, blended (x, y) within one
-            r = theta = x = y = 0.0
-            if role == 0:
-                if cog != 0.0:
-                    r = abs(cog) * self._cog_reach
-                    theta = 0.0 if cog > 0.0 else math.pi
-            else:
-                rho = radii[role - 1]
+        if cog != 0.0:  # 4. Limb1's CoG shift: towards +X (theta 0) or -X (theta pi) of the role frame
+            theta = (0.0 if cog > 0.0 else math.pi) - twists[0]
+            bent.append((limbs[0], abs(cog) * self._cog_reach, math.cos(theta), math.sin(theta), theta))
+        if weights[active] == 1.0:
+            # 4.-5. outside a cross-fade: one path per limb, theta = sense w t + offset - twist
+            for k, j, sense, offset in self._plans[orientation][active]:
+                rho = radii[k]
                 if rho > 0.0:
-                    if blended:
-                        for w, mode_paths in contributing:
-                            path = mode_paths[role - 1]
-                            if path is not None:  # a mode that holds this limb straight adds 0
-                                t = path[0] * angle + path[1]
-                                x += w * rho * math.cos(t)
-                                y += w * rho * math.sin(t)
-                    else:
-                        path = contributing[0][1][role - 1]
-                        if path is not None:
-                            r, theta = rho, path[0] * angle + path[1]
-            j = limbs[role]
-            # 5. remap to the physical limb (theta - twist); 6. eq. (5a)
-            if blended and role > 0:
-                c_tw, s_tw = twist_cos[role], twist_sin[role]
-                xp = c_tw * x + s_tw * y  # (x, y) rotated by -twist
+                    theta = sense * angle + offset
+                    bent.append((j, rho, math.cos(theta), math.sin(theta), theta))
+        else:
+            # 4. within a cross-fade: blend the modes' Cartesian targets, 5. rotate by -twist
+            contributing = [(w, self._paths[m]) for m, w in enumerate(weights) if w > 0.0]
+            for k in range(3):
+                rho = radii[k]
+                if rho <= 0.0:
+                    continue
+                x = y = 0.0
+                for w, mode_paths in contributing:
+                    path = mode_paths[k]
+                    if path is not None:  # a mode that holds this limb straight adds 0
+                        t = path[0] * angle + path[1]
+                        x += w * rho * math.cos(t)
+                        y += w * rho * math.sin(t)
+                c_tw, s_tw = twist_cos[k + 1], twist_sin[k + 1]
+                xp = c_tw * x + s_tw * y
                 yp = c_tw * y - s_tw * x
                 r = math.hypot(xp, yp)
                 if r > 0.0:
-                    cos_t, sin_t = xp / r, yp / r
-                    thetas[j] = math.atan2(yp, xp)
+                    bent.append((limbs[k + 1], r, xp / r, yp / r, math.atan2(yp, xp)))
+
+        radius, gain, offset_p = self._radius, self._gain, self._offset
+        p_min, p_max = self._p_min, self._p_max
+        pressures = list(self._rest)
+        saturated = [False] * 12
+        thetas = [0.0] * 4
+        phis = [0.0] * 4
+        for j, r, cos_t, sin_t, theta in bent:
+            # 6. eq. (5b), memoised per limb: in a steady gait the radius does not change between ticks
+            s = r * self._inv_length
+            if self._use_cache:
+                memo = self._phi_cache[j]
+                if memo[0] == s:
+                    phi = memo[1]
                 else:
-                    cos_t, sin_t = 1.0, 0.0
-            elif r > 0.0:
-                theta_phys = theta - twists[role]
-                cos_t, sin_t = math.cos(theta_phys), math.sin(theta_phys)
-                thetas[j] = math.atan2(sin_t, cos_t)
+                    phi = self._phi_solver(s)
+                    memo[0] = s
+                    memo[1] = phi
             else:
-                cos_t, sin_t = 1.0, 0.0
-            # eq. (5b), memoised per limb: in a steady gait the radius does not change between ticks
-            if r > 0.0:
-                s = r * inv_length
-                if use_cache:
-                    memo = cache[j]
-                    if memo[0] == s:
-                        phi = memo[1]
-                    else:
-                        phi = solver(s)
-                        memo[0] = s
-                        memo[1] = phi
-                else:
-                    phi = solver(s)
-                phis[j] = phi
-            else:
-                phi = 0.0
+                phi = self._phi_solver(s)
+            thetas[j] = math.remainder(theta, _TWO_PI)
+            phis[j] = phi
             # eq. (1): l_i = -r phi cos(2 pi (i-1)/3 - theta), expanded in cos(theta), sin(theta);
             # l1 = -(l2 + l3) keeps the backbone constraint to one rounding
             amplitude = -radius * phi
             l2 = amplitude * (-0.5 * cos_t + _HALF_SQRT3 * sin_t)
             l3 = amplitude * (-0.5 * cos_t - _HALF_SQRT3 * sin_t)
             base = 3 * j
-            p1 = gain * -(l2 + l3) + offset
-            p2 = gain * l2 + offset
-            p3 = gain * l3 + offset
+            p1 = gain * -(l2 + l3) + offset_p
+            p2 = gain * l2 + offset_p
+            p3 = gain * l3 + offset_p
             # Sec. III-A: limited to the regulator range; every clipped PMA is reported
             if p1 < p_min or p1 > p_max:
                 p1 = p_min if p1 < p_min else p_max
@@ -463,7 +475,7 @@ class GaitCore:
             radii[2],
             state.phase,
             abs(cog),
-            self._roles[state.orientation],
+            self._roles[orientation],
             tuple(thetas),
             tuple(phis),
             weights[active],
