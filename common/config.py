@@ -52,8 +52,9 @@ class ModuleConfig:
 
     def __post_init__(self) -> None:
         check_range("module.length", self.length, 0.0, 2.0, lo_open=True)
-        check_range("module.radius", self.radius, 0.0, self.diameter, lo_open=True)
+        # the diameter first: the radius's range depends on it
         check_range("module.diameter", self.diameter, 0.0, 0.5, lo_open=True)
+        check_range("module.radius", self.radius, 0.0, self.diameter, lo_open=True)
         check_range("module.mass", self.mass, 0.0, 10.0, lo_open=True)
 
 
