@@ -415,6 +415,7 @@ class Recorder:
         self._bytes_written = 0
         self._started_ns = 0
         self._callback_errors = 0
+        self._queries_pending = False
 
     # -- life cycle ---------------------------------------------------------------------------------
 
@@ -488,8 +489,10 @@ class Recorder:
         except Exception as exc:  # a closed session or a refused key: report, keep the file valid
             self.close()
             raise RecordingError(f"cannot subscribe to {prefix}/**: {exc}") from exc
-        # The robot's info and configuration, for the report's title and for replay's queryables; asked
-        # from the writer thread so that start() never waits on the network.
+        # The robot's info and configuration, for the report and for replay's queryables; asked from the
+        # writer thread so that start() never waits on the network.
+        self._queries_pending = True
+        self._wake.set()
         return self
 
     def close(self, timeout: float = 10.0) -> dict[str, Any]:
@@ -521,8 +524,13 @@ class Recorder:
 
     # -- producer side (Zenoh threads) ---------------------------------------------------------------
 
-    def offer(self, key: str, payload: bytes, kind: str | None = None, encoding: str = "") -> bool:
-        """Queue one message (never blocks, never raises); False if it was dropped (queue full or stopped)."""
+    def offer(self, key: str, payload: bytes, kind: str | None = None, encoding: str = "",
+              log_time: int | None = None) -> bool:
+        """Queue one message (never blocks, never raises); False if it was dropped (queue full or stopped).
+
+        ``log_time`` (ns) overrides the recorder's clock, for importing messages with known times; the
+        caller then keeps them in order.
+        """
         if kind is None:
             kind = kind_of_key(key, self.robot_id)
         with self._lock:
@@ -535,7 +543,7 @@ class Recorder:
                 self.counters.dropped += 1
                 return False
             # The stamp is taken under the lock so queue order and log-time order are the same.
-            self._queue.append((self._clock(), kind, key, payload, encoding))
+            self._queue.append((self._clock() if log_time is None else log_time, kind, key, payload, encoding))
             self._queued_bytes += len(payload)
         self._wake.set()
         return True
@@ -559,9 +567,10 @@ class Recorder:
 
     def _run(self) -> None:
         last_flush = time.monotonic()
-        if self._session is not None:
-            self._record_queries()
         while True:
+            if self._queries_pending:
+                self._queries_pending = False
+                self._record_queries()
             self._wake.wait(timeout=max(0.0, self._flush_interval - (time.monotonic() - last_flush)))
             self._wake.clear()
             burst = time.perf_counter()

@@ -4,7 +4,8 @@ Every recorded message is published again on its own key with its exact wire byt
 (robot_edge/recording.py restores them), at the recorded pace divided by ``--speed`` (or as fast as
 possible with ``--unpaced``), from ``--start`` seconds into the recording to ``--end``. While it runs, the
 replay holds the robot's liveliness token and answers the info and config queries with the recorded
-replies, so a console cannot tell it from the live robot.
+replies, so a console cannot tell it from the live robot. Paced, publishers use the edge's quality of
+service (congestion control DROP, maps at low priority); unpaced, they block instead so nothing is lost.
 
 Safety: recorded operator intents (``cmd/``) are not published unless ``--include-commands`` is given,
 and the replay refuses to start when a robot with the same id is alive on the network (a real edge would
@@ -130,7 +131,7 @@ class Replayer:
     # -- helpers ----------------------------------------------------------------------------------------
 
     def _origin(self) -> tuple[str, int]:
-        """(recorded robot id, time zero in ns): from the recording's metadata, else its first message."""
+        """(recorded robot id, time zero in ns): the earlier of the recording's start and its first message."""
         summary = RecordingSummary()
         first: RecordedMessage | None = None
         for message in read_recording(self.path, summary=summary):
@@ -140,15 +141,20 @@ class Replayer:
         robot = meta.get("robot_id") or (keys.robot_id_from_key(first.key) if first else None)
         if robot is None:
             raise ReplayError(f"{self.path}: no robot id in the recording (empty or not a tetra recording)")
-        zero = int(meta["started_ns"]) if "started_ns" in meta else (first.log_time if first else 0)
-        return robot, zero
+        candidates = [int(meta["started_ns"])] if meta.get("started_ns", "").isdigit() else []
+        if first is not None:
+            candidates.append(first.log_time)
+        return robot, min(candidates, default=0)
 
     def _publisher(self, message: RecordedMessage, key: str) -> Any:
         pub = self._publishers.get(key)
         if pub is None:
             import zenoh
 
-            options: dict[str, Any] = {"congestion_control": zenoh.CongestionControl.DROP}
+            # Paced, the edge's congestion control (DROP: never queue stale data); unpaced, BLOCK, because
+            # whoever replays as fast as possible wants every message and is not a live operator.
+            drop = zenoh.CongestionControl.DROP if self.speed is not None else zenoh.CongestionControl.BLOCK
+            options: dict[str, Any] = {"congestion_control": drop}
             if message.encoding:
                 options["encoding"] = zenoh.Encoding(message.encoding)
             # The quality of service the edge uses (robot_edge/transport.py): maps low, never queued.
