@@ -5,9 +5,10 @@ drifts (sleeping "one period" after each tick would add the work time and the wa
 time). To wake precisely, the pacer sleeps until ``spin_margin`` before the deadline and spins the rest
 (Linux wakes a sleeping thread some tens of microseconds late; see :func:`reduce_timer_slack`).
 
-When the work of a tick ends after the next deadline, that deadline is an *overrun*. Deadlines that
-passed entirely while the loop was stuck are skipped (counted as overruns), never made up for in a
-burst: a burst of ticks would only replay stale commands faster.
+An *overrun* is a deadline that did not get its tick on time: the work of the tick before ran past it,
+or the loop was stuck (descheduled, a GIL holder) until after it. Deadlines that passed entirely are
+skipped, each counted once, never made up for in a burst: a burst of ticks would only replay stale
+commands faster.
 
 Statistics over a window of recent ticks: the measured period, the period error ``|period - T|``
 (jitter) at p50/p99/max, and the work time per tick.
@@ -103,6 +104,7 @@ class Pacer:
         self.overruns = 0
         self._next: float | None = None
         self._last_start: float | None = None
+        self._late_counted = False
         self._lock = threading.Lock()
 
     def start(self, now: float | None = None) -> None:
@@ -138,7 +140,9 @@ class Pacer:
         with self._lock:
             if self._last_start is not None:
                 self._periods[self._count % self._window] = dt
-            self.overruns += missed
+            # A deadline already counted by done() (the work ran past it) is not counted again here.
+            self.overruns += max(0, missed - (1 if self._late_counted else 0))
+            self._late_counted = False
             self.ticks += 1
         self._last_start = now
         self._next = deadline + self.period
@@ -154,6 +158,7 @@ class Pacer:
                 self._count += 1
             if self._next is not None and end > self._next:
                 self.overruns += 1
+                self._late_counted = True
         return work
 
     def stats(self, rate: float | None = None) -> LoopStats:

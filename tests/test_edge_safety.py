@@ -1,0 +1,190 @@
+"""Safety pieces in isolation: sequence gate, e-stop latch, pressure filter, control lease, pacer."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from common.protocol import Intent, Reason
+from robot_edge.lease import ControlLease
+from robot_edge.pacing import Pacer
+from robot_edge.safety import EStopLatch, PressureFilter, RejectCounters, SequenceGate
+
+
+def intent(seq: int, *, epoch: int = 1, sent: float | None = None, console: str = "op1") -> Intent:
+    return Intent(seq=seq, sent=float(seq) * 0.02 if sent is None else sent, console_id=console, epoch=epoch)
+
+
+# ---------------------------------------------------------------------------------------------------
+# sequence gate
+
+
+def test_gate_rejects_duplicates_and_out_of_order() -> None:
+    gate = SequenceGate(epoch_grace=0.3, max_delay=0.0)
+    assert gate.admit(intent(1), 0.0) is None
+    assert gate.admit(intent(1), 0.01) == Reason.DUPLICATE
+    assert gate.admit(intent(0), 0.02) == Reason.OUT_OF_ORDER
+    assert gate.admit(intent(5), 0.03) is None  # gaps are fine (lost intents)
+    assert gate.admit(intent(4), 0.04) == Reason.OUT_OF_ORDER
+    assert gate.admit(intent(0, console="op2"), 0.05) is None  # consoles are independent
+
+
+def test_gate_new_epoch_only_after_grace_or_liveliness_loss() -> None:
+    gate = SequenceGate(epoch_grace=0.3, max_delay=0.0)
+    assert gate.admit(intent(100, epoch=1), 0.0) is None
+    assert gate.admit(intent(0, epoch=2), 0.1) == Reason.OUT_OF_ORDER  # old epoch still talking
+    assert gate.admit(intent(0, epoch=2), 0.31) is None  # silent for the grace time: a restart
+    assert gate.admit(intent(101, epoch=1), 0.32) == Reason.OUT_OF_ORDER  # a late packet of the old run
+    gate.forget("op1")  # its liveliness token went away
+    assert gate.admit(intent(0, epoch=3), 0.33) is None
+
+
+def test_gate_rejects_delayed_intents_as_stale_by_own_clock_differences() -> None:
+    gate = SequenceGate(epoch_grace=0.3, max_delay=0.1)
+    clock_offset = 5000.0  # the console's clock is unrelated to ours: only differences matter
+    for k in range(10):
+        assert gate.admit(intent(k, sent=clock_offset + 0.02 * k), 0.02 * k + 0.001) is None
+    # Intent 10 sent at +0.2 s arrives 0.15 s late: waited in a queue.
+    assert gate.admit(intent(10, sent=clock_offset + 0.2), 0.2 + 0.151) == Reason.STALE
+    # Its successor arriving on time is accepted (the gate judges each on its own).
+    assert gate.admit(intent(11, sent=clock_offset + 0.22), 0.221) is None
+    # A console clock stepping forward (smaller offset) is simply a better minimum.
+    assert gate.admit(intent(12, sent=clock_offset + 10.0), 0.241) is None
+
+
+def test_gate_memory_is_bounded() -> None:
+    gate = SequenceGate(epoch_grace=0.3, max_delay=0.0)
+    for i in range(500):
+        gate.admit(intent(0, console=f"c{i}"), 0.0)
+    assert len(gate._tracks) <= 64
+
+
+def test_reject_counters_have_every_reason() -> None:
+    counters = RejectCounters()
+    counters.count(Reason.STALE, 3)
+    snap = counters.snapshot()
+    assert set(snap) == {r.value for r in Reason}
+    assert snap["stale"] == 3 and counters.total() == 3
+
+
+# ---------------------------------------------------------------------------------------------------
+# e-stop latch
+
+
+def test_estop_latches_and_resets_only_under_all_conditions() -> None:
+    latch = EStopLatch()
+    latch.engage("op2")
+    assert latch.latched and latch.source == "op2"
+    ok = dict(holder=True, estop_pressed=False, stick_centred=True, driver_ok=True)
+    for bad in ("holder", "stick_centred", "driver_ok"):
+        assert latch.try_reset(**{**ok, bad: False}) is not None and latch.latched
+    assert latch.try_reset(**{**ok, "estop_pressed": True}) is not None and latch.latched
+    assert latch.try_reset(**ok) is None and not latch.latched
+
+
+def test_reset_needs_a_rising_edge() -> None:
+    latch = EStopLatch()
+    assert latch.observe_reset("op1", pressed=True, latest=True)
+    assert not latch.observe_reset("op1", pressed=True, latest=True)  # held down: no new edge
+    assert not latch.observe_reset("op1", pressed=False, latest=False)
+    assert latch.observe_reset("op1", pressed=True, latest=False)  # pressed and released within one tick
+
+
+# ---------------------------------------------------------------------------------------------------
+# pressure filter
+
+
+@settings(max_examples=200)
+@given(
+    st.lists(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=12, max_size=12), min_size=1,
+             max_size=20),
+    st.floats(1e-4, 0.05),
+    st.floats(0.1, 100.0),
+)
+def test_filter_clamps_and_limits_slew(targets: list[list[float]], dt: float, rate: float) -> None:
+    f = PressureFilter(0.0, 3.0, np.full(12, 0.5))
+    previous = f.last.copy()
+    for target in targets:
+        out = f.step(target, dt, rate)
+        assert np.all(np.isfinite(out))
+        assert np.all((out >= 0.0) & (out <= 3.0))
+        assert np.all(np.abs(out - previous) <= rate * dt * (1 + 1e-12) + 1e-15)
+        previous = out.copy()
+
+
+def test_filter_reaches_target_in_the_expected_number_of_steps() -> None:
+    f = PressureFilter(0.0, 3.0, np.zeros(12))
+    steps = 0
+    while not np.allclose(f.last, 2.0):
+        f.step(np.full(12, 2.0), 0.01, 20.0)
+        steps += 1
+    assert steps == 10  # 2 bar at 20 bar/s = 0.1 s = 10 ticks of 10 ms
+    assert np.array_equal(f.step(np.zeros(12), 0.01, 0.0), np.zeros(12))  # rate 0: no limit
+
+
+# ---------------------------------------------------------------------------------------------------
+# lease
+
+
+def test_lease_one_holder_until_release_or_silence() -> None:
+    lease = ControlLease(timeout=1.0)
+    assert lease.take("a", 0.0)
+    assert not lease.take("b", 0.5)
+    lease.touch("a", 0.9)
+    assert not lease.take("b", 1.8)  # a was heard from at 0.9
+    assert lease.expire(1.8) is None
+    assert lease.expire(1.95) == "a"
+    assert lease.take("b", 2.0) and lease.holder == "b"
+    assert not lease.release("a") and lease.release("b") and lease.holder is None
+
+
+# ---------------------------------------------------------------------------------------------------
+# pacer, with a fake clock
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 100.0
+        self.work = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+    def sleep(self, seconds: float) -> None:
+        self.t += max(0.0, seconds)
+
+
+def test_pacer_keeps_absolute_deadlines_and_skips_missed_ones() -> None:
+    clock = FakeClock()
+    pacer = Pacer(0.01, spin_margin=0.0, window=100, clock=clock, sleep=clock.sleep)
+    pacer.start()
+    starts = []
+    for k in range(50):
+        timing = pacer.wait()
+        starts.append(timing.now)
+        clock.t += 0.003 if k != 20 else 0.035  # tick 20 overruns by 2.5 periods
+        pacer.done(timing.now)
+    # Every start is on the grid t0 + k T (no drift), except the one right after the overrun, which starts
+    # as soon as the late work ends (at 23.5 T): deadlines 21 and 22 are skipped, not made up in a burst.
+    grid = (np.array(starts) - starts[0]) / 0.01
+    assert grid[21] == pytest.approx(23.5)
+    on_grid = np.delete(grid, 21)
+    assert np.allclose(on_grid, np.round(on_grid), atol=1e-9)
+    assert round(grid[-1]) == 49 + 2
+    assert pacer.overruns == 2  # deadline 21 passed during the work, 22 skipped entirely
+    stats = pacer.stats()
+    assert stats.ticks == 50 and stats.window == 49
+    assert stats.jitter_max == pytest.approx(0.025, abs=1e-9)  # the 35 ms period ending the overrun
+    assert stats.jitter_p50 == pytest.approx(0.0, abs=1e-9)
+    assert stats.work_p99 <= 0.035 + 1e-9
+
+
+def test_pacer_rejects_bad_period() -> None:
+    with pytest.raises(ValueError):
+        Pacer(0.0)
+    with pytest.raises(ValueError):
+        Pacer(math.nan)
