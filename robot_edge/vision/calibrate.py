@@ -69,8 +69,9 @@ def find_corners(image: NDArray[np.uint8], board: tuple[int, int]) -> Corners | 
     found, corners = cv2.findChessboardCorners(grey, board, flags=flags)
     if not found:
         return None
-    refined: Corners = cv2.cornerSubPix(grey, corners, SUBPIX_WINDOW, (-1, -1), SUBPIX_CRITERIA)
-    return refined
+    refined = cv2.cornerSubPix(grey, corners, SUBPIX_WINDOW, (-1, -1), SUBPIX_CRITERIA)
+    result: Corners = np.asarray(refined, np.float32).reshape(-1, 1, 2)  # OpenCV 4 and 5 differ in shape
+    return result
 
 
 def board_points(board: tuple[int, int], square_size: float) -> NDArray[np.float32]:
@@ -298,11 +299,12 @@ def calibrate_folder(
 
 def collect_live(
     camera: Any, board: tuple[int, int], *, min_views: int = 8, max_views: int = 40, timeout: float = 300.0,
-    views_dir: Path | None = None, out: TextIO = sys.stdout, detect_scale: float = 1.0,
+    views_dir: Path | None = None, out: TextIO | None = None,
 ) -> tuple[list[Corners], list[Corners], tuple[int, int]]:  # fmt: skip
     """Take views from a connected camera until the coverage is good enough, ``max_views`` are taken, the
     source ends or ``timeout`` s pass (Ctrl-C also ends it). Returns the left and right corner sets and the
     eye size. Accepted frames are saved to ``views_dir`` (as leftNN.png/rightNN.png) when given."""
+    out = sys.stdout if out is None else out
     lefts: list[Corners] = []
     rights: list[Corners] = []
     tracker: CoverageTracker | None = None

@@ -275,8 +275,10 @@ class StereoCalibration:
             raise CalibrationError(f"{path}: no such calibration file")
         try:
             fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-        except cv2.error as exc:
-            raise CalibrationError(f"{path}: not a readable OpenCV FileStorage file ({exc.msg.strip()})") from exc
+        except (cv2.error, SystemError) as exc:  # OpenCV 5 reports parse errors as SystemError from the binding
+            cause = exc.__cause__ or exc.__context__ or exc
+            text = getattr(cause, "msg", str(cause)).strip()
+            raise CalibrationError(f"{path}: not a readable OpenCV FileStorage file ({text})") from exc
         if not fs.isOpened():
             raise CalibrationError(f"{path}: not a readable OpenCV FileStorage file")
         try:

@@ -1,0 +1,319 @@
+"""Stereo calibration: the file format, the real chessboard pairs, the coverage scoring, the command."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from robot_edge.vision.calibrate import (
+    CoverageTracker,
+    board_points,
+    calibrate_folder,
+    find_corners,
+    main,
+    view_parameters,
+)
+from robot_edge.vision.calibration import CalibrationError, StereoCalibration, write_ros_camera_info
+from robot_edge.vision.stereo import Rectifier
+
+DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "stereo-chessboard"
+BOARD = (9, 6)
+needs_data = pytest.mark.skipif(
+    not (DATA / "left01.jpg").is_file(),
+    reason=f"real stereo chessboard pairs not found at {DATA} (../shared/data/stereo-chessboard)",
+)
+
+
+@pytest.fixture(scope="module")
+def real_report():
+    if not (DATA / "left01.jpg").is_file():
+        pytest.skip(f"real stereo chessboard pairs not found at {DATA}")
+    return calibrate_folder(DATA, BOARD, 0.025)
+
+
+# -- file format -------------------------------------------------------------------------------------------
+
+
+def test_ideal_pair_has_the_textbook_geometry():
+    c = StereoCalibration.ideal(320, 240, 200.0, 0.06)
+    assert c.focal_px == 200.0 and c.baseline_m == pytest.approx(0.06)
+    # Q maps (x, y, d, 1) to a point at depth Z = f B / d
+    x, y, d = 100.0, 50.0, 8.0
+    X, Y, Z, W = c.Q @ np.array([x, y, d, 1.0])
+    assert pytest.approx(200.0 * 0.06 / d) == Z / W
+    assert pytest.approx((x - 159.5) * (Z / W) / 200.0) == X / W
+    # the point projects back to (x, y) in the left camera and to (x - d, y) in the right
+    p = np.array([X / W, Y / W, Z / W, 1.0])
+    pl, pr = c.P1 @ p, c.P2 @ p
+    assert pl[:2] / pl[2] == pytest.approx([x, y]) and pr[:2] / pr[2] == pytest.approx([x - d, y])
+
+
+def test_nominal_is_the_papers_camera():
+    c = StereoCalibration.nominal(320, 240)
+    assert c.baseline_m == pytest.approx(0.060)
+    assert c.focal_px == pytest.approx(2.0 / 3.6 * 320)
+    assert c.source == "nominal"
+
+
+def test_save_load_round_trip(tmp_path):
+    c = StereoCalibration.ideal(320, 240, 180.0, 0.06)
+    path = tmp_path / "sub" / "cal.yaml"
+    c.save(path)
+    text = path.read_text()
+    assert text.startswith("%YAML") and "tetra-stereo-calibration" in text and "!!opencv-matrix" in text
+    back = StereoCalibration.load(path)
+    for name in ("K1", "D1", "K2", "D2", "R", "T", "R1", "R2", "P1", "P2", "Q"):
+        assert np.array_equal(getattr(back, name), getattr(c, name)), name
+    assert (back.image_width, back.image_height, back.source, back.created) == (320, 240, "ideal", c.created)
+    assert not list(tmp_path.glob("sub/*.tmp*"))  # written atomically
+
+
+def test_save_needs_a_yaml_name(tmp_path):
+    with pytest.raises(CalibrationError, match="yaml"):
+        StereoCalibration.ideal(32, 24, 10.0, 0.06).save(tmp_path / "cal.txt")
+
+
+def _edit(tmp_path: Path, old: str, new: str) -> Path:
+    path = tmp_path / "cal.yaml"
+    StereoCalibration.ideal(320, 240, 180.0, 0.06).save(path)
+    text = path.read_text()
+    assert old in text
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "match"),
+    [
+        ("format: tetra-stereo-calibration", "format: something-else", "format"),
+        ("format_version: 1", "format_version: 7", "format_version"),
+        ("image_width: 320", "image_widht: 320", "image_width"),
+        ("image_height: 240", "image_height: 3", "image size"),
+        ("K1: !!opencv-matrix", "K1_old: !!opencv-matrix", "K1"),
+    ],
+)
+def test_bad_files_are_refused_with_the_reason(tmp_path, old, new, match):
+    with pytest.raises(CalibrationError, match=match):
+        StereoCalibration.load(_edit(tmp_path, old, new))
+
+
+def test_non_finite_and_wrong_handed_calibrations_are_refused():
+    c = StereoCalibration.ideal(320, 240, 180.0, 0.06)
+    p2 = c.P2.copy()
+    p2[0, 3] = -p2[0, 3]  # a negative baseline: left and right swapped
+    with pytest.raises(CalibrationError, match="baseline"):
+        StereoCalibration(**{**_fields(c), "P2": p2})
+    k = c.K1.copy()
+    k[0, 0] = math.nan
+    with pytest.raises(CalibrationError, match="non-finite"):
+        StereoCalibration(**{**_fields(c), "K1": k})
+    with pytest.raises(CalibrationError, match="3x3"):
+        StereoCalibration(**{**_fields(c), "R": np.eye(2)})
+
+
+def _fields(c: StereoCalibration) -> dict:
+    import dataclasses
+
+    return {f.name: getattr(c, f.name) for f in dataclasses.fields(c)}
+
+
+def test_missing_and_unreadable_files(tmp_path):
+    with pytest.raises(CalibrationError, match="no such"):
+        StereoCalibration.load(tmp_path / "absent.yaml")
+    garbage = tmp_path / "garbage.yaml"
+    garbage.write_text("this: [is not: {valid")
+    with pytest.raises(CalibrationError):
+        StereoCalibration.load(garbage)
+
+
+def test_scaled_calibration_projects_like_a_resized_image():
+    c = StereoCalibration.ideal(640, 480, 520.0, 0.08)
+    s = c.scaled(320, 240)
+    assert s.focal_px == pytest.approx(260.0) and s.baseline_m == pytest.approx(0.08)
+    point = np.array([0.1, -0.05, 1.3, 1.0])
+    for full, half in ((c.P1, s.P1), (c.P2, s.P2)):
+        u, v, w = full @ point
+        uh, vh, wh = half @ point
+        # resizing by 1/2 maps pixel centre x to (x + 0.5) / 2 - 0.5
+        assert uh / wh == pytest.approx((u / w + 0.5) / 2 - 0.5) and vh / wh == pytest.approx((v / w + 0.5) / 2 - 0.5)
+    # and Q still reprojects a half-size disparity to the same depth
+    x, y, d = 100.0, 60.0, 10.0
+    _, _, Z, W = s.Q @ np.array([x, y, d, 1.0])
+    assert pytest.approx(s.focal_px * s.baseline_m / d) == Z / W
+    assert c.scaled(640, 480) is c
+    with pytest.raises(CalibrationError, match="aspect"):
+        c.scaled(320, 200)
+
+
+def test_ros_camera_info_export(tmp_path):
+    c = StereoCalibration.ideal(320, 240, 180.0, 0.06)
+    left, right = write_ros_camera_info(c, tmp_path, "cam")
+    text = right.read_text()
+    for key in ("image_width: 320", "camera_name: cam_right", "distortion_model: plumb_bob", "projection_matrix:"):
+        assert key in text
+    data = text.split("projection_matrix:")[1].split("data: [")[1].split("]")[0]
+    assert float(data.split(",")[3]) == pytest.approx(-180.0 * 0.06)
+    assert left.name == "cam_left.yaml"
+
+
+# -- the real chessboard pairs -------------------------------------------------------------------------------
+
+
+@needs_data
+def test_real_pairs_calibrate_below_the_rms_bound(real_report, tmp_path):
+    r = real_report
+    assert r.views == 9 and not r.skipped
+    assert r.rms_stereo < 0.6  # the data's README: about 0.45, above 0.6 something is wrong
+    assert r.rms_left < 0.6 and r.rms_right < 0.6
+    assert r.rectified_row_error < 0.3 and r.epipolar_error < 0.3
+    c = r.calibration
+    # square size 25 mm: the pair's baseline comes out in metres (OpenCV's sample pairs: about 3.3 squares)
+    assert 0.07 < c.baseline_m < 0.10
+    c.save(tmp_path / "cal.yaml")
+    back = StereoCalibration.load(tmp_path / "cal.yaml")
+    assert np.allclose(back.P2, c.P2) and back.rms == pytest.approx(r.rms_stereo)
+
+
+@needs_data
+def test_rectified_images_have_corners_on_the_same_rows(real_report):
+    """Independent check of the rectification: remap the real images, find the corners again."""
+    rect = Rectifier(real_report.calibration)
+    assert not rect.identity
+    diffs = []
+    for i in (1, 4, 7):
+        left = cv2.imread(str(DATA / f"left0{i}.jpg"), cv2.IMREAD_GRAYSCALE)
+        right = cv2.imread(str(DATA / f"right0{i}.jpg"), cv2.IMREAD_GRAYSCALE)
+        rl, rr = rect.rectify(left, right)
+        cl, cr = find_corners(rl, BOARD), find_corners(rr, BOARD)
+        assert cl is not None and cr is not None
+        diffs.append(np.abs(cl[:, 0, 1] - cr[:, 0, 1]))
+        # and the left corner is to the right of its partner: positive disparity
+        assert np.all(cl[:, 0, 0] > cr[:, 0, 0])
+    assert float(np.mean(np.concatenate(diffs))) < 0.5
+
+
+# -- coverage scoring (with images, no camera) ---------------------------------------------------------------
+
+
+def board_image(width: int, height: int, homography: np.ndarray, square: int = 20) -> np.ndarray:
+    """A 9x6-inner-corner chessboard (10x7 squares) drawn through ``homography`` onto a grey background."""
+    cols, rows = BOARD[0] + 1, BOARD[1] + 1
+    flat = np.full(((rows + 2) * square, (cols + 2) * square), 255, np.uint8)
+    for r in range(rows):
+        for c in range(cols):
+            if (r + c) % 2 == 0:
+                flat[(r + 1) * square : (r + 2) * square, (c + 1) * square : (c + 2) * square] = 0
+    return cv2.warpPerspective(flat, homography, (width, height), borderValue=180)
+
+
+def placed(x: float, y: float, scale: float, tilt: float = 0.0, shear: float = 0.0) -> np.ndarray:
+    """Homography that puts the flat board at (x, y) px, scaled and sheared, with a perspective tilt about its
+    vertical axis."""
+    h = np.array([[scale, shear * scale, x], [0, scale, y], [0, 0, 1.0]])
+    if tilt:
+        h = h @ np.array([[1, 0, 0], [0, 1, 0], [tilt, 0, 1.0]])
+    return h
+
+
+def test_view_parameters_follow_the_board():
+    size = (640, 480)
+    corners = {}
+    for name, h in {"left": placed(20, 150, 1.0), "right": placed(380, 150, 1.0), "low": placed(200, 300, 1.0),
+                    "big": placed(60, 40, 2.2), "tilted": placed(200, 150, 1.0, tilt=0.002)}.items():  # fmt: skip
+        c = find_corners(board_image(*size, h), BOARD)
+        assert c is not None, name
+        corners[name] = view_parameters(c, BOARD, size)
+    x, y, s, k = 0, 1, 2, 3
+    assert corners["right"][x] > corners["left"][x] + 0.3
+    assert corners["low"][y] > corners["left"][y] + 0.3
+    assert corners["big"][s] > 2 * corners["left"][s]
+    assert corners["left"][k] < 0.02 and corners["tilted"][k] > 0.1
+    assert all(0.0 <= v <= 1.0 for p in corners.values() for v in p)
+
+
+def test_tracker_refuses_near_duplicates_and_measures_coverage():
+    size = (640, 480)
+    tracker = CoverageTracker(BOARD, size)
+    first = find_corners(board_image(*size, placed(30, 30, 1.0)), BOARD)
+    nudged = find_corners(board_image(*size, placed(34, 31, 1.0)), BOARD)
+    assert tracker.consider(first)
+    assert not tracker.consider(first)  # the same view again
+    assert not tracker.consider(nudged)  # a few pixels off is still the same view
+    assert tracker.progress()[0] == 0.0 and not tracker.good_enough(min_views=1)
+    views = [placed(x, y, s, t) for x, y, s, t in [
+        (400, 30, 1.0, 0), (30, 300, 1.0, 0), (400, 300, 1.0, 0), (150, 100, 2.3, 0), (200, 150, 1.0, 0.0025),
+        (60, 120, 1.0, -0.0012), (10, 10, 2.0, 0.0), (300, 200, 1.5, 0.0015),
+    ]] + [placed(100, 150, 1.0, shear=0.4)]  # fmt: skip
+    for h in views:
+        c = find_corners(board_image(*size, h), BOARD)
+        assert c is not None
+        tracker.consider(c)
+    progress = tracker.progress()
+    assert progress[0] == 1.0 and progress[1] == 1.0  # X and Y fully covered
+    assert progress[2] > 0.8 and progress[3] > 0.5
+    assert "X    [####################] 100%" in tracker.bars()
+
+
+@needs_data
+def test_real_views_are_all_distinct_but_repeats_are_refused():
+    tracker = CoverageTracker(BOARD, (640, 480))
+    taken = 0
+    for i in range(1, 10):
+        c = find_corners(cv2.imread(str(DATA / f"left0{i}.jpg"), cv2.IMREAD_GRAYSCALE), BOARD)
+        taken += tracker.consider(c)
+    assert taken >= 6
+    again = find_corners(cv2.imread(str(DATA / "left03.jpg"), cv2.IMREAD_GRAYSCALE), BOARD)
+    assert not tracker.consider(again)
+
+
+# -- the command -------------------------------------------------------------------------------------------
+
+
+@needs_data
+def test_command_from_pairs(tmp_path, capsys):
+    out = tmp_path / "cal.yaml"
+    assert main(["--pairs", str(DATA), "--square", "0.025", "-o", str(out), "--ros-dir", str(tmp_path / "ros")]) == 0
+    text = capsys.readouterr().out
+    assert "stereo" in text and "epipolar" in text and "rectified row error" in text
+    cal = StereoCalibration.load(out)
+    assert cal.views == 9 and cal.rms < 0.6 and (tmp_path / "ros" / "tetra_left.yaml").is_file()
+
+
+@needs_data
+def test_command_live_from_a_replayed_folder(tmp_path, capsys):
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i in range(1, 10):
+        left = cv2.imread(str(DATA / f"left0{i}.jpg"), cv2.IMREAD_GRAYSCALE)
+        right = cv2.imread(str(DATA / f"right0{i}.jpg"), cv2.IMREAD_GRAYSCALE)
+        merged = np.hstack([left, right])
+        cv2.imwrite(str(frames / f"frame{i:02d}a.png"), merged)
+        cv2.imwrite(str(frames / f"frame{i:02d}b.png"), merged)  # every view twice: the repeat is refused
+    out = tmp_path / "cal.yaml"
+    code = main(["--live", "--replay", str(frames), "--min-views", "20", "--views-dir", str(tmp_path / "views"),
+                 "-o", str(out)])  # fmt: skip
+    text = capsys.readouterr().out
+    assert code == 0, text
+    assert text.count("refused") >= 9
+    cal = StereoCalibration.load(out)
+    assert 6 <= cal.views <= 9 and cal.rms < 0.6
+    assert len(list((tmp_path / "views").glob("left*.png"))) == cal.views
+
+
+def test_command_usage_errors(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--pairs", str(tmp_path), "--board", "nine"])
+    assert exc.value.code == 2
+    assert main(["--pairs", str(tmp_path), "--square", "-1"]) == 2
+    assert main(["--pairs", str(tmp_path), "-o", str(tmp_path / "x.json")]) == 2
+    assert main(["--pairs", str(tmp_path), "-o", str(tmp_path / "x.yaml")]) == 1  # empty folder
+    assert "no left/right image pairs" in capsys.readouterr().err
+
+
+def test_board_points_are_in_metres():
+    pts = board_points(BOARD, 0.025)
+    assert pts.shape == (54, 3) and pts[1, 0] == pytest.approx(0.025) and pts[9, 1] == pytest.approx(0.025)
