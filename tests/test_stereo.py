@@ -1,0 +1,154 @@
+"""Disparity and depth on synthetic pairs with known disparity, hole filling, nearest obstacle."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from common.config import ConfigError
+from robot_edge.vision.calibration import StereoCalibration
+from robot_edge.vision.config import VisionConfig
+from robot_edge.vision.depth import ForwardWindow, disparity_to_depth, nearest_obstacle
+from robot_edge.vision.stereo import DisparityMatcher, Rectifier, fill_holes, to_grey
+from robot_edge.vision.synthetic import obstacle_scene
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return obstacle_scene(seed=11)
+
+
+@pytest.fixture(scope="module")
+def plain_scene():
+    return obstacle_scene(seed=12, plain_box=True)
+
+
+def accuracy(disparity: np.ndarray, scene, config: VisionConfig, region: np.ndarray | None = None):
+    """(valid fraction, fraction within 1 px, median |error| px) over visible pixels the matcher can reach."""
+    reach = np.zeros_like(scene.visible)
+    reach[:, config.num_disparities + config.block_size // 2 :] = True
+    mask = scene.visible & reach if region is None else region
+    valid = disparity >= 0
+    err = np.abs(disparity / 16.0 - scene.disparity)
+    ok = valid & mask
+    return valid[mask].mean(), (err[ok] <= 1.0).mean(), float(np.median(err[ok]))
+
+
+@pytest.mark.parametrize(
+    ("matcher", "min_valid", "min_within"),
+    [("bm", 0.8, 0.98), ("sgbm", 0.9, 0.98), ("bm_dense", 0.85, 0.97)],
+)
+def test_matchers_recover_the_known_disparity(scene, matcher, min_valid, min_within):
+    config = VisionConfig(matcher=matcher)
+    d = DisparityMatcher(config).compute(scene.left, scene.right)
+    assert d.dtype == np.int16 and d.shape == scene.left.shape
+    valid, within, median = accuracy(d, scene, config)
+    assert valid >= min_valid and within >= min_within and median < 0.25
+
+
+def test_block_size_21_is_what_the_paper_uses():
+    assert VisionConfig().block_size == 21 and VisionConfig().matcher == "bm"
+
+
+def test_dense_mode_fills_a_plain_obstacle_that_bm_leaves_empty(plain_scene):
+    box = np.zeros_like(plain_scene.visible)
+    box[73:167, 123:207] = True  # inside the plain box (120, 70, 90, 100), away from its outline
+    bm = DisparityMatcher(VisionConfig(matcher="bm")).compute(plain_scene.left, plain_scene.right)
+    dense = DisparityMatcher(VisionConfig(matcher="bm_dense")).compute(plain_scene.left, plain_scene.right)
+    assert (bm[box] >= 0).mean() < 0.7
+    assert (dense[box] >= 0).mean() > 0.95
+    def correct(d):
+        return int(((d[box] >= 0) & (np.abs(d[box] / 16.0 - plain_scene.disparity[box]) <= 1.0)).sum())
+
+    # mostly filled with the box's own disparity, not the background's: BM's few wrong matches on the
+    # plain face spread a little, but the correctly known part of the box more than triples
+    assert correct(dense) > 0.8 * box.sum() and correct(dense) > 3 * correct(bm)
+
+
+def test_fill_holes_takes_the_farther_neighbour_and_leaves_open_ends():
+    row = np.array([[-16, 160, -16, -16, 320, -16, -16, -16, -16, 80, -16]], np.int16)
+    out = fill_holes(row, None, 0, max_gap=3)
+    assert out.tolist() == [[-16, 160, 160, 160, 320, -16, -16, -16, -16, 80, -16]]
+    assert fill_holes(row, None, 0, max_gap=4)[0, 5:9].tolist() == [80] * 4
+
+
+def test_fill_holes_uses_the_coarse_map_doubled():
+    fine = np.full((4, 8), -16, np.int16)
+    coarse = np.full((2, 4), 5 * 16, np.int16)
+    out = fill_holes(fine, coarse, 0, max_gap=8)
+    assert np.all(out == 10 * 16)
+
+
+def test_matcher_refuses_mismatched_images(scene):
+    with pytest.raises(ValueError, match="grey"):
+        DisparityMatcher(VisionConfig()).compute(scene.left, scene.right[:, :-2])
+
+
+def test_to_grey_accepts_grey_and_bgr(scene):
+    bgr = scene.merged(bgr=True)
+    assert to_grey(bgr).shape == bgr.shape[:2]
+    assert to_grey(scene.left) is scene.left
+
+
+def test_ideal_rectifier_is_identity_and_checks_sizes(scene):
+    rect = Rectifier(StereoCalibration.ideal(320, 240, 178.0, 0.06))
+    assert rect.identity
+    left, right = rect.rectify(scene.left, scene.right)
+    assert left is scene.left and right is scene.right
+    with pytest.raises(ValueError, match="calibration"):
+        rect.rectify(scene.left[:, :100], scene.right[:, :100])
+
+
+def test_depth_is_f_b_over_d():
+    d = np.array([[160, 320, -16, 0]], np.int16)
+    z = disparity_to_depth(d, 178.0, 0.06)
+    assert z[0, 0] == pytest.approx(178 * 0.06 / 10) and z[0, 1] == pytest.approx(178 * 0.06 / 20)
+    assert np.isnan(z[0, 2]) and np.isnan(z[0, 3])
+
+
+def test_nearest_obstacle_on_a_synthetic_scene(scene):
+    config = VisionConfig()
+    d = DisparityMatcher(config).compute(scene.left, scene.right)
+    near = nearest_obstacle(d, 178.0, 0.06, ForwardWindow(*config.window), config.nearest_min_pixels)
+    assert near is not None
+    # the big box (x 120-210, y 70-170) at 32 px is the nearest thing in the forward window
+    assert near.distance_m == pytest.approx(178.0 * 0.06 / 32.0, rel=0.03)
+    assert 120 <= near.x <= 210 and 70 <= near.y <= 170
+
+
+def test_nearest_obstacle_ignores_specks_and_empty_windows():
+    d = np.full((240, 320), 16 * 8, np.int16)
+    d[100:104, 150:154] = 16 * 60  # 16 wrong matches: far fewer than min_pixels
+    near = nearest_obstacle(d, 178.0, 0.06, ForwardWindow(), 150)
+    assert near is not None and near.distance_m == pytest.approx(178 * 0.06 / 8)
+    assert nearest_obstacle(np.full((240, 320), -16, np.int16), 178.0, 0.06, ForwardWindow(), 150) is None
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    d=arrays(np.int16, (30, 40), elements=st.integers(-16, 64 * 16)),
+    min_pixels=st.integers(1, 200),
+)
+def test_nearest_obstacle_matches_a_sorting_oracle(d, min_pixels):
+    window = ForwardWindow(0.25, 0.75, 0.2, 0.8)
+    rows, cols = window.slices(*d.shape)
+    values = np.sort(d[rows, cols][d[rows, cols] > 0])[::-1]
+    near = nearest_obstacle(d, 100.0, 0.05, window, min_pixels)
+    if values.size < min_pixels:
+        assert near is None
+    else:
+        assert near is not None
+        assert near.distance_m == pytest.approx(100.0 * 0.05 * 16 / values[min_pixels - 1])
+
+
+def test_config_validation_names_the_key():
+    cases = [({"block_size": 20}, "odd"), ({"num_disparities": 50}, "multiple of 16"), ({"matcher": "fast"}, "matcher"),
+             ({"window": [0.5, 0.4, 0, 1]}, "x0 < x1"), ({"codec": "jpeg"}, "codec"), ({"map_scale": 3}, "map_scale"),
+             ({"blocksize": 21}, "unknown")]  # fmt: skip
+    for bad, match in cases:
+        with pytest.raises(ConfigError, match=match):
+            VisionConfig.from_mapping(bad)
+    assert VisionConfig.from_mapping({"window": [0.1, 0.9, 0.1, 0.9]}).window == (0.1, 0.9, 0.1, 0.9)
