@@ -135,6 +135,10 @@ def zenoh_config(settings: ZenohConfig) -> Any:
     # open even when the robot or router is not there yet, and keep retrying: the console must start
     # (and say "offline") without the robot, and find it when it comes
     conf.insert_json5("connect/exit_on_failure", "false")
+    # keep retrying the endpoints in the background (timeout -1; 0 would mean "never retry"), quickly
+    # enough that a robot that starts late or restarts is found again within about a second
+    conf.insert_json5("connect/timeout_ms", "-1")
+    conf.insert_json5("connect/retry", '{"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}')
     conf.insert_json5("scouting/multicast/enabled", json.dumps(settings.multicast_scouting))
     conf.insert_json5("scouting/gossip/enabled", json.dumps(settings.gossip_scouting))
     conf.insert_json5("transport/link/tx/lease", str(round(settings.link_lease * 1000)))
