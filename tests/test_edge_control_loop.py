@@ -1,0 +1,294 @@
+"""The control loop tick by tick on a fake clock: gait following, watchdog, liveliness, e-stop, lease,
+driver faults and fuzzed intents (docs/safety.md names the test of each behaviour)."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Mapping
+from typing import Any
+
+import msgpack
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from common.config import RobotConfig
+from common.gait import GaitCommand, GaitCore, rest_pressures
+from common.protocol import Intent, Reason, decode_state, encode_intent, encode_state, intent_to_dict
+from robot_edge.config import EdgeConfig
+from robot_edge.control_loop import ControlLoop, Inbox
+from robot_edge.regulators.base import FloatArray, RegulatorDriver
+from robot_edge.safety import RejectCounters, SequenceGate
+
+PERIOD = 0.01
+REST = np.array(rest_pressures(RobotConfig()))
+
+
+class RecordingDriver(RegulatorDriver):
+    """Records every write; can be told to fail."""
+
+    name = "recording"
+
+    def __init__(self, section: Mapping[str, Any], robot: RobotConfig, shared: dict[str, object]) -> None:
+        super().__init__(section, robot, shared)
+        self.writes: list[FloatArray] = []
+        self.fail = False
+
+    def connect(self) -> None:
+        self.connected = True
+
+    def close(self) -> None:
+        self.connected = False
+
+    def _send(self, pressures: FloatArray) -> None:
+        if self.fail:
+            raise OSError("cable pulled")
+        self.writes.append(pressures.copy())
+
+
+class Rig:
+    """A loop, its inbox and driver, and a console helper, all on one fake clock."""
+
+    def __init__(self, **edge: Any) -> None:
+        settings_ = {"control_rate": 1 / PERIOD, "watchdog": 0.1, "lease_timeout": 0.5, "max_intent_delay": 0.0,
+                     **edge}
+        self.config = EdgeConfig.from_mapping({"edge": settings_, "regulator": {"driver": "lag"}})
+        self.driver = RecordingDriver({}, self.config.robot, {})
+        self.driver.connect()
+        e = self.config.edge
+        self.inbox = Inbox(RejectCounters(), SequenceGate(e.watchdog, e.max_intent_delay), 0.12)
+        self.loop = ControlLoop(self.config, self.driver, self.inbox)
+        self.t = 0.0
+        self.seq: dict[str, int] = {}
+
+    def send(self, console: str = "op1", **fields: Any) -> Reason | None:
+        seq = self.seq.get(console, 0)
+        self.seq[console] = seq + 1
+        intent = Intent(seq=seq, sent=self.t, console_id=console, epoch=1, **fields)
+        return self.inbox.offer(encode_intent(intent), self.t)
+
+    def tick(self) -> Any:
+        self.t += PERIOD
+        return self.loop.tick(self.t)
+
+    def drive(self, ticks: int, console: str = "op1", **fields: Any) -> list[Any]:
+        reports = []
+        for _ in range(ticks):
+            self.send(console, **fields)
+            reports.append(self.tick())
+        return reports
+
+
+def test_stick_forward_pressures_follow_the_gait_core() -> None:
+    rig = Rig(slew_rate=1e4)  # no slew limit in the way: the oracle is the gait core itself
+    oracle = GaitCore(RobotConfig())
+    state = oracle.initial_state()
+    rig.send(control="take", sigma_y=0.1)
+    for k in range(300):
+        report = rig.tick()
+        state, out = oracle.step(state, GaitCommand(sigma_y=0.1), PERIOD)
+        assert np.allclose(report.commanded, out.pressures, atol=1e-12), k
+        rig.send(sigma_y=0.1)
+    assert report.safety == "running" and report.output.mode.value == "forward"
+    assert np.ptp(np.array(rig.driver.writes[-200:]), axis=0).max() > 0.5  # the limbs really move
+
+
+def test_slew_limit_holds_on_every_write() -> None:
+    rig = Rig(slew_rate=2.0)
+    rig.drive(200, control="take", sigma_y=0.12)
+    steps = np.abs(np.diff(np.array(rig.driver.writes), axis=0))
+    assert steps.max() <= 2.0 * PERIOD + 1e-12
+    assert steps.max() == pytest.approx(2.0 * PERIOD)  # and the limit was actually reached
+
+
+def test_watchdog_trips_on_the_first_tick_past_the_timeout_then_rest() -> None:
+    rig = Rig(watchdog=0.1)
+    rig.drive(150, control="take", sigma_y=0.1)
+    last_intent = rig.loop.active_received  # edge receive time of the last intent
+    assert last_intent is not None
+    reports = [rig.tick() for _ in range(200)]
+    tripped = [r.now - last_intent > 0.1 for r in reports]  # the rule: age (edge clock) > watchdog
+    assert [r.watchdog_tripped for r in reports] == tripped  # exactly the ticks past the watchdog
+    first = tripped.index(True)
+    assert reports[first].now - last_intent <= 0.1 + PERIOD + 1e-9  # within watchdog + one tick
+    assert reports[first].safety == "stopping"
+    assert all(r.output.mode.value == "rest" for r in reports[first + 1 :])  # the gait ramps to a stop
+    assert np.allclose(reports[-1].commanded, REST) and reports[-1].safety == "rest"
+
+
+def test_liveliness_loss_of_the_holder_stops_at_once() -> None:
+    rig = Rig(watchdog=10.0, lease_timeout=20.0)  # a watchdog far away: only the token can stop it
+    rig.drive(50, control="take", sigma_y=0.1)
+    rig.inbox.liveliness("op1", False, rig.t)
+    report = rig.tick()
+    assert report.watchdog_tripped and rig.loop.lease.holder is None
+    assert "liveliness" in (rig.loop.notice or "")
+    # Later intents of that console (still arriving, e.g. from a second session) do not drive without take.
+    for _ in range(100):
+        rig.send(sigma_y=0.1)
+        report = rig.tick()
+    assert report.watchdog_tripped and np.allclose(report.commanded, REST)
+    assert rig.inbox.counters.snapshot()["not_holder"] == 100
+
+
+def test_estop_latches_from_any_console_and_resets_only_by_the_holder() -> None:
+    rig = Rig()
+    rig.drive(50, control="take", sigma_y=0.1)
+    rig.send("watcher", estop=True)
+    rig.send(sigma_y=0.1)
+    report = rig.tick()
+    assert report.safety == "estop" and np.allclose(report.commanded, REST)  # straight to rest
+    assert rig.loop.estop.source == "watcher"
+    rig.drive(10, sigma_y=0.1)  # the holder keeps pushing: still latched
+    assert rig.loop.safety_state == "estop"
+    rig.send("watcher", reset=True)
+    rig.tick()
+    assert rig.loop.estop.latched  # a watcher cannot reset
+    rig.drive(1, sigma_y=0.1, reset=True)
+    assert rig.loop.estop.latched and "centre the stick" in (rig.loop.notice or "")
+    rig.drive(1, reset=False)
+    rig.drive(1, reset=True, estop=True)
+    assert rig.loop.estop.latched
+    rig.drive(1, reset=False)
+    rig.drive(1, reset=True)
+    assert not rig.loop.estop.latched and "reset by console op1" in (rig.loop.notice or "")
+    # A reset held down across a new e-stop does not clear it (a rising edge is needed).
+    rig.drive(1, reset=True, estop=True)
+    rig.drive(5, reset=True)
+    assert rig.loop.estop.latched
+    rig.drive(1, reset=False)
+    rig.drive(1, reset=True)
+    assert not rig.loop.estop.latched
+    reports = rig.drive(100, sigma_y=0.1)
+    assert reports[-1].safety == "running" and not np.allclose(reports[-1].commanded, REST)
+
+
+def test_second_console_cannot_drive_while_the_first_holds_the_lease() -> None:
+    rig = Rig(slew_rate=1e4)
+    rig.drive(5, control="take")
+    for _ in range(100):
+        rig.send("op2", control="take", sigma_y=0.12)  # op2 pushes forward, op1 holds still
+        rig.send("op1")
+        report = rig.tick()
+    assert rig.loop.lease.holder == "op1" and report.output.mode.value == "rest"
+    assert np.allclose(report.commanded, REST)
+    assert rig.inbox.counters.snapshot()["not_holder"] == 100
+    rig.send("op1", control="release")
+    rig.tick()
+    rig.drive(100, "op2", control="take", sigma_y=0.12)
+    assert rig.loop.lease.holder == "op2" and rig.loop.last_output.mode.value == "forward"
+
+
+def test_silent_holder_loses_the_lease_after_the_lease_timeout() -> None:
+    rig = Rig(watchdog=0.1, lease_timeout=0.5)
+    rig.drive(5, control="take")
+    silent_since = rig.loop.lease.last_seen  # receive time of op1's last intent
+    assert silent_since is not None
+    while rig.loop.lease.holder == "op1":
+        rig.send("op2", control="take")
+        rig.tick()
+    assert rig.loop.lease.holder == "op2"
+    assert 0.5 < rig.t - silent_since <= 0.5 + PERIOD + 1e-9  # on the first tick past the lease timeout
+
+
+def test_failed_driver_write_is_a_fault_until_it_recovers_and_is_reset() -> None:
+    rig = Rig()
+    rig.drive(50, control="take", sigma_y=0.1)
+    rig.driver.fail = True
+    report = rig.drive(1, sigma_y=0.1)[0]
+    assert report.safety == "fault" or rig.loop.estop.fault
+    rig.drive(5)
+    assert rig.loop.safety_state == "fault"
+    state = decode_state(encode_state(rig.loop.snapshot(rig.t, 0.0)))
+    assert state.safety.state == "fault" and state.safety.estop_source == "edge"
+    assert any("cable pulled" in e for e in state.errors)
+    rig.drive(1, reset=True)
+    assert rig.loop.estop.latched and "driver is failing" in (rig.loop.notice or "")
+    rig.driver.fail = False
+    rig.drive(1, reset=False)  # a successful rest write
+    assert np.allclose(rig.driver.writes[-1], REST)
+    rig.drive(1, reset=True)
+    assert not rig.loop.estop.latched
+
+
+def test_state_snapshot_is_a_valid_message() -> None:
+    rig = Rig()
+    rig.drive(30, control="take", sigma_y=0.1)
+    rig.inbox.offer(b"garbage", rig.t)
+    state = decode_state(encode_state(rig.loop.snapshot(rig.t, 0.0)))
+    assert state.safety.lease_holder == "op1" and state.intent is not None and state.intent.seq == 29
+    assert state.rejected["undecodable"] == 1
+    assert state.pressures == tuple(rig.loop.commanded)
+
+
+def test_run_survives_a_failing_tick_and_leaves_rest_pressures() -> None:
+    rig = Rig()
+    loop = rig.loop
+    calls = 0
+
+    def broken_step(*_: Any) -> Any:
+        nonlocal calls
+        calls += 1
+        raise ZeroDivisionError("bug in the gait")
+
+    loop.gait.step = broken_step  # type: ignore[method-assign]
+    after: list[str] = []
+    loop.tick_hook = lambda report: after.append(report.safety)
+    stop = threading.Event()
+    thread = threading.Thread(target=loop.run, args=(stop,))
+    thread.start()
+    try:
+        for _ in range(3000):  # generous: a loaded machine may be slow
+            if len(after) >= 3:
+                break
+            stop.wait(0.01)
+    finally:
+        stop.set()
+        thread.join(timeout=10)
+    assert calls == 1 and after[:3] == ["fault"] * 3  # it kept ticking, latched as a fault
+    assert not thread.is_alive()
+    assert loop.estop.fault and any("bug in the gait" in e for e in loop.errors.items)
+    assert np.allclose(rig.driver.writes[-1], REST) and loop.safety_state == "shutdown"
+
+
+# ---------------------------------------------------------------------------------------------------
+# fuzzing through the inbox: nothing reaches the regulators but finite, clamped, slew-limited pressures
+
+
+scalars = st.none() | st.booleans() | st.integers(-(2**63), 2**64 - 1) | st.floats() | st.text(max_size=8)
+base_map = intent_to_dict(Intent(seq=0, sent=0.0, console_id="op1", epoch=1))
+fuzz_payloads = st.one_of(
+    st.binary(max_size=64),
+    st.dictionaries(st.sampled_from([*base_map, "x"]), scalars, max_size=14).map(
+        lambda d: msgpack.packb({**base_map, **d})
+    ),
+    st.builds(
+        lambda seq, sx, sy, estop, reset, control, console: encode_intent(
+            Intent(seq=seq, sent=0.0, console_id=console, epoch=1, sigma_x=sx, sigma_y=sy, estop=estop, reset=reset,
+                   control=control)
+        ),
+        st.integers(0, 50), st.floats(-0.12, 0.12), st.floats(-0.12, 0.12), st.booleans(), st.booleans(),
+        st.sampled_from(["keep", "take", "release"]), st.sampled_from(["op1", "op2"]),
+    ),
+)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.lists(fuzz_payloads, max_size=6), min_size=1, max_size=40))
+def test_fuzzed_payloads_never_crash_or_escape_the_safety_filter(batches: list[list[bytes]]) -> None:
+    rig = Rig(slew_rate=20.0)
+    previous = rig.loop.commanded.copy()
+    offered = 0
+    for batch in batches:
+        for payload in batch:
+            rig.inbox.offer(payload, rig.t)
+            offered += 1
+        report = rig.tick()
+        out = report.commanded
+        assert np.all(np.isfinite(out)) and out.min() >= 0.0 and out.max() <= 3.0
+        if rig.loop.safety_state not in ("estop", "fault"):
+            assert np.abs(out - previous).max() <= 20.0 * PERIOD + 1e-9
+        previous = out.copy()
+    counts = rig.inbox.counters.snapshot()
+    assert rig.inbox.accepted + sum(v for k, v in counts.items() if k != "not_holder") == offered
