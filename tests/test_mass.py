@@ -221,9 +221,10 @@ def test_degenerate_supports() -> None:
 @settings(max_examples=100, deadline=None)
 @given(st.lists(st.tuples(st.integers(-20, 20), st.integers(-20, 20)), min_size=3, max_size=12))
 def test_support_polygon_matches_scipy_convex_hull(grid: list[tuple[int, int]]) -> None:
-    """Points on a 5 cm grid (so that a hull is either degenerate or of area >= 12.5 cm^2: Qhull gives
-    up on slivers of 1e-16, which our monotone chain handles as segments, tested above)."""
-    pts = np.array(grid, dtype=float) * 0.05
+    """Points on an integer grid: cross products are exact, so collinear points are exactly collinear and
+    a hull is either degenerate or of area >= 1/2 (Qhull gives up on slivers, which our monotone chain
+    handles as segments, tested above)."""
+    pts = np.array(grid, dtype=float)
     hull = support_polygon(pts)
     if len(hull) < 3:
         assert np.linalg.matrix_rank(pts - pts[0]) <= 1  # degenerate only when really collinear

@@ -56,8 +56,12 @@ def pma_lengths(theta: ArrayLike, phi: ArrayLike, radius: float) -> FloatArray:
     theta = np.asarray(theta, dtype=np.float64)
     phi = np.asarray(phi, dtype=np.float64)
     amplitude = -radius * phi
-    l2 = amplitude * np.cos(_PMA_ANGLES[1] - theta)
-    l3 = amplitude * np.cos(_PMA_ANGLES[2] - theta)
+    # cos(2pi/3 - t) = -cos(t)/2 + (sqrt(3)/2) sin(t), cos(4pi/3 - t) = -cos(t)/2 - (sqrt(3)/2) sin(t):
+    # one cos/sin pair instead of two cosines (same rounding, half the transcendental work)
+    half_cos = -0.5 * np.cos(theta)
+    half_sin = (0.5 * _SQRT3) * np.sin(theta)
+    l2 = amplitude * (half_cos + half_sin)
+    l3 = amplitude * (half_cos - half_sin)
     return np.stack(np.broadcast_arrays(-(l2 + l3), l2, l3), axis=-1)
 
 
@@ -206,16 +210,28 @@ def _chebyshev_coefficients(degree: int) -> FloatArray:
     return np.asarray(np.polynomial.chebyshev.chebfit(nodes, _phi_of_u_by_bisection(u), degree), dtype=np.float64)
 
 
-_CHEB: Final = _chebyshev_coefficients(_CHEB_DEGREE)
-_CHEB_TAIL_REVERSED: Final = tuple(float(c) for c in _CHEB[:0:-1])
-_CHEB_0: Final = float(_CHEB[0])
+def _power_coefficients(degree: int) -> tuple[float, ...]:
+    """The interpolant as a polynomial in u, highest power first (for Horner's rule).
+
+    Evaluating in the power basis costs half of Clenshaw's operations; it is safe here because the
+    coefficients are small (their absolute sum is about 14, so rounding adds a few 1e-15 rad, which the
+    Newton step removes) and, at the fold u = 0, the value is the constant term alone: PHI_MAX.
+    """
+    series = np.polynomial.chebyshev.Chebyshev(_chebyshev_coefficients(degree), domain=[0.0, 1.0])
+    coefficients = series.convert(kind=np.polynomial.Polynomial, domain=[0.0, 1.0], window=[0.0, 1.0]).coef
+    coefficients[0] = PHI_MAX  # what the Lobatto interpolant is at u = 0, without the conversion's rounding
+    return tuple(float(c) for c in coefficients[::-1])
+
+
+_HORNER: Final = _power_coefficients(_CHEB_DEGREE)
 
 
 def g_inverse(s: ArrayLike, *, saturate: bool = False) -> FloatArray:
     """Eq. (5b): the bending angle phi in [0, PHI_MAX] (rad) with ``(1 - cos phi) / phi = s``.
 
-    Vectorised, fixed cost: a degree-12 Chebyshev interpolant of phi(u), u = sqrt(1 - s / G_MAX)
-    (about 3e-9 rad on its own, exact at both ends), then one Newton step on g(phi) = s; for s < 1e-3
+    Vectorised, fixed cost: a degree-12 polynomial interpolant of phi(u), u = sqrt(1 - s / G_MAX), at
+    Chebyshev-Lobatto nodes (about 3e-9 rad on its own, exact at both ends; evaluated by Horner's rule),
+    then one Newton step on g(phi) = s; for s < 1e-3
     the inverted Taylor series instead, so that tiny bends keep their relative accuracy.
 
     Accuracy (tests/test_module_kinematics.py, against a 50-digit oracle): within a small multiple of
@@ -237,13 +253,20 @@ def g_inverse(s: ArrayLike, *, saturate: bool = False) -> FloatArray:
         )
     ratio = np.minimum(ratio, G_MAX)
     u = np.sqrt(1.0 - ratio / G_MAX)
-    phi = np.asarray(np.polynomial.chebyshev.chebval(2.0 * u - 1.0, _CHEB), dtype=np.float64)
+    phi = np.full_like(u, _HORNER[0])
+    for c in _HORNER[1:]:  # Horner's rule, in place
+        phi *= u
+        phi += c
     for _ in range(_NEWTON_STEPS):
-        # Newton on g(phi) = s; skipped where g is flat (within ~3e-7 rad of PHI_MAX), where the
-        # interpolant (exact at the fold) is already as good as the data allow.
-        slope = g_prime(phi)
+        # Newton on g(phi) = s with g = h sinc(h)^2 and g' = cos(h) sinc(h) - sinc(h)^2 / 2, h = phi / 2,
+        # from one sin/cos pair. h is kept away from 0 (those entries take the series below). The step
+        # is skipped where g is flat (within ~3e-7 rad of PHI_MAX): there the interpolant, exact at the
+        # fold, is already as good as the data allow.
+        h = np.maximum(0.5 * phi, 0.25 * _SERIES_LIMIT)
+        sinc_h = np.sin(h) / h
+        slope = np.cos(h) * sinc_h - 0.5 * sinc_h * sinc_h
         safe = slope > _NEWTON_MIN_SLOPE
-        phi = phi - np.where(safe, (g(phi) - ratio) / np.where(safe, slope, 1.0), 0.0)
+        phi -= np.where(safe, (h * sinc_h * sinc_h - ratio) / np.where(safe, slope, 1.0), 0.0)
     s2 = ratio * ratio
     phi = np.where(ratio < _SERIES_LIMIT, 2.0 * ratio * (1.0 + s2 * (1.0 / 3.0 + s2 * (13.0 / 45.0))), phi)
     result: FloatArray = np.clip(phi, 0.0, PHI_MAX)
@@ -291,13 +314,10 @@ def g_inverse_scalar(s: float, *, saturate: bool = False) -> float:
     if s < _SERIES_LIMIT:
         s2 = s * s
         return 2.0 * s * (1.0 + s2 * (1.0 / 3.0 + s2 * (13.0 / 45.0)))
-    t = 2.0 * math.sqrt(1.0 - s / G_MAX) - 1.0
-    # Clenshaw recurrence for the Chebyshev series.
-    b1 = b2 = 0.0
-    t2 = 2.0 * t
-    for c in _CHEB_TAIL_REVERSED:
-        b1, b2 = t2 * b1 - b2 + c, b1
-    phi = t * b1 - b2 + _CHEB_0
+    u = math.sqrt(1.0 - s / G_MAX)
+    phi = 0.0
+    for c in _HORNER:
+        phi = phi * u + c
     for _ in range(_NEWTON_STEPS):
         h = 0.5 * phi
         sin_h = math.sin(h)
