@@ -172,6 +172,7 @@ def transform(theta: ArrayLike, phi: ArrayLike, xi: ArrayLike, length: float) ->
 
 _CHEB_DEGREE: Final = 12
 _NEWTON_STEPS: Final = 1
+"""Newton steps after the interpolant: one takes ~3e-9 rad to rounding (g_inverse_scalar writes it out)."""
 _SERIES_LIMIT: Final = 1e-3
 """Below this s, phi = 2 s (1 + s^2 / 3 + 13 s^4 / 45) (the inverted Taylor series of g; the next term,
 0.658 s^7, is below 1e-21 there) replaces the interpolant, which is only absolutely accurate (~1e-16 rad)
@@ -224,6 +225,7 @@ def _power_coefficients(degree: int) -> tuple[float, ...]:
 
 
 _HORNER: Final = _power_coefficients(_CHEB_DEGREE)
+assert len(_HORNER) == 13, "g_inverse_scalar writes out Horner's rule for degree 12"
 
 
 def g_inverse(s: ArrayLike, *, saturate: bool = False) -> FloatArray:
@@ -315,18 +317,18 @@ def g_inverse_scalar(s: float, *, saturate: bool = False) -> float:
         s2 = s * s
         return 2.0 * s * (1.0 + s2 * (1.0 / 3.0 + s2 * (13.0 / 45.0)))
     u = math.sqrt(1.0 - s / G_MAX)
-    phi = 0.0
-    for c in _HORNER:
-        phi = phi * u + c
-    for _ in range(_NEWTON_STEPS):
-        h = 0.5 * phi
-        sin_h = math.sin(h)
-        sinc_half = sin_h / h
-        slope = math.cos(h) * sinc_half - 0.5 * sinc_half * sinc_half  # sinc(phi) - sinc(phi/2)^2 / 2
-        if slope <= _NEWTON_MIN_SLOPE:
-            break
-        phi -= (h * sinc_half * sinc_half - s) / slope
-    return min(max(phi, 0.0), PHI_MAX)
+    # Horner's rule written out (a loop costs twice as much in CPython; this is the control path)
+    c12, c11, c10, c9, c8, c7, c6, c5, c4, c3, c2, c1, c0 = _HORNER
+    phi = c12 * u + c11
+    phi = ((((phi * u + c10) * u + c9) * u + c8) * u + c7) * u + c6
+    phi = (((((phi * u + c5) * u + c4) * u + c3) * u + c2) * u + c1) * u + c0
+    # one Newton step, as in g_inverse
+    h = 0.5 * phi
+    sinc_h = math.sin(h) / h
+    slope = math.cos(h) * sinc_h - 0.5 * sinc_h * sinc_h  # g'(phi) = sinc(phi) - sinc(phi/2)^2 / 2
+    if slope > _NEWTON_MIN_SLOPE:
+        phi -= (h * sinc_h * sinc_h - s) / slope
+    return PHI_MAX if phi > PHI_MAX else (phi if phi > 0.0 else 0.0)
 
 
 def pma_lengths_scalar(theta: float, phi: float, radius: float) -> tuple[float, float, float]:
