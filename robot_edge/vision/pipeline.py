@@ -84,7 +84,6 @@ class VisionWorker:
         self._calibration_source = "nominal"
         self._warnings: list[str] = []
         self._rectifiers: dict[tuple[int, int], tuple[Rectifier, str, bool]] = {}
-        self._load_calibration()
         # statistics (guarded by _lock)
         self._stage_ms: dict[str, collections.deque[float]] = {s: collections.deque(maxlen=_HISTORY) for s in STAGES}
         self._total_ms: collections.deque[float] = collections.deque(maxlen=_HISTORY)
@@ -104,6 +103,7 @@ class VisionWorker:
         self._valid_fraction: float | None = None
         self._last_sequence: int | None = None
         self._sequence_gaps = 0
+        self._load_calibration()
 
     # -- lifecycle -------------------------------------------------------------------------------------
 
