@@ -895,6 +895,8 @@ class Progress:
         if not self._enabled:
             return
         now = time.monotonic()
+        if not self._shown and self._last == 0.0:
+            self._t0 = now  # count from the first update, not from construction (imports come between)
         if now - self._last < (0.1 if self._tty else 5.0) and done < total:
             return
         self._last = now

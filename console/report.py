@@ -1,0 +1,581 @@
+"""``tetra report run.mcap -o report/``: figures of a recorded session, for a paper or a review.
+
+Draws, with matplotlib (Agg backend, PNG at 200 dpi, 7 in wide: a two-column figure):
+
+- ``pressures.png``   the 12 commanded pressures (bar) over time, one panel per physical limb;
+- ``gait.png``        stick input (sigma_x, sigma_y), gait mode, rho3 and rho4 over time: the paper's
+                      Fig. 5 gait-joystick map unrolled in time;
+- ``path.png``        the robot's path and heading seen from above, where a pose is recorded (the
+                      simulation's ground truth on ``sim/pose``), with topples (top limb changes) marked;
+- ``timing.png``      control-loop jitter (the edge's windowed p50 / p99 / max) and command latency
+                      histograms, and the edge-side age of the intent each state was built from;
+- ``maps.png``        disparity-map rate, size and the nearest obstacle over time;
+- ``index.md``        one page: the run's summary figures and the figures above.
+
+Every figure is written even when the recording holds nothing for it (it then says so), so a script that
+collects reports never trips over a missing file. Reading shows a progress bar on long files. The file is
+read with robot_edge/recording.py's crash-tolerant reader (a recording cut off by a crash still reports
+up to its last complete chunk); that module imports nothing heavy at start-up.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+
+FIGURES: Final = ("pressures.png", "gait.png", "path.png", "timing.png", "maps.png")
+"""Every figure file the report writes, in the order of the index."""
+DPI: Final = 200
+WIDTH: Final = 7.0
+"""in. Width of a two-column figure."""
+LIMB_COLOURS: Final = ("#0072B2", "#D55E00", "#009E73")
+"""PMA 1, 2, 3 (Okabe-Ito: distinguishable in colour-blind vision and in greyscale by line style)."""
+LINE_STYLES: Final = ("-", "--", ":")
+
+
+# ---------------------------------------------------------------------------------------------------
+# extraction
+
+
+@dataclass
+class RunData:
+    """The time series a report needs, in seconds from the start of the recording."""
+
+    robot_id: str = "?"
+    zero_ns: int = 0
+    end_s: float = 0.0
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    counts: Counter[str] = field(default_factory=Counter)
+    """Messages per topic (raw channels as ``<key>#raw``)."""
+    complete: bool = True
+    truncated_at: int | None = None
+    read_error: str | None = None
+    # states
+    st_t: list[float] = field(default_factory=list)
+    pressures: list[list[float]] = field(default_factory=list)
+    mode: list[str] = field(default_factory=list)
+    rho3: list[float] = field(default_factory=list)
+    rho4: list[float] = field(default_factory=list)
+    orientation: list[int] = field(default_factory=list)
+    st_top: list[int | None] = field(default_factory=list)
+    safety: list[str] = field(default_factory=list)
+    watchdog: list[bool] = field(default_factory=list)
+    estop: list[bool] = field(default_factory=list)
+    jitter: list[tuple[float, float, float]] = field(default_factory=list)
+    """s. (p50, p99, max) of the edge's loop window, per state."""
+    overruns: list[int] = field(default_factory=list)
+    intent_age: list[float] = field(default_factory=list)
+    rejected: dict[str, int] = field(default_factory=dict)
+    echo_latency: list[float] = field(default_factory=list)
+    """s. From the recorder's receipt of an intent to its receipt of the first state echoing it."""
+    # intents
+    in_t: list[float] = field(default_factory=list)
+    sigma_x: list[float] = field(default_factory=list)
+    sigma_y: list[float] = field(default_factory=list)
+    # maps
+    map_t: list[float] = field(default_factory=list)
+    map_bytes: list[int] = field(default_factory=list)
+    nearest: list[float] = field(default_factory=list)
+    """m, NaN where no obstacle was found or the header was unreadable."""
+    valid: list[float] = field(default_factory=list)
+    # pose
+    pose_t: list[float] = field(default_factory=list)
+    x: list[float] = field(default_factory=list)
+    y: list[float] = field(default_factory=list)
+    yaw: list[float] = field(default_factory=list)
+    pose_top: list[int | None] = field(default_factory=list)
+
+
+def _yaw_from(obj: dict[str, Any]) -> float | None:
+    """rad. Heading of {O_R}'s X axis on the floor, from whichever orientation field the pose carries."""
+    for name in ("heading", "yaw"):
+        if isinstance(obj.get(name), int | float):
+            return float(obj[name])
+    rot = obj.get("rotation", obj.get("R"))
+    if isinstance(rot, list):
+        flat = [v for row in rot for v in row] if rot and isinstance(rot[0], list) else rot
+        if len(flat) == 9 and all(isinstance(v, int | float) for v in flat):
+            return math.atan2(float(flat[3]), float(flat[0]))
+    quat = obj.get("quaternion", obj.get("quat"))
+    if isinstance(quat, list) and len(quat) == 4 and all(isinstance(v, int | float) for v in quat):
+        w, qx, qy, qz = (float(v) for v in quat)  # w, x, y, z as MuJoCo and the simulation's IMU
+        return math.atan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+    return None
+
+
+def _top_from(obj: dict[str, Any]) -> int | None:
+    top = obj.get("top_limb")
+    if isinstance(top, int) and 1 <= top <= 4:
+        return top
+    rot = obj.get("rotation", obj.get("R"))
+    if isinstance(rot, list):
+        try:
+            from common.remap import detect_top_limb
+
+            return detect_top_limb(np.asarray(rot, dtype=float).reshape(3, 3))
+        except (ValueError, TypeError):
+            return None
+    return None
+
+
+def _position_from(obj: dict[str, Any]) -> tuple[float, float] | None:
+    for name in ("position", "pos", "p", "xyz"):
+        value = obj.get(name)
+        if isinstance(value, list) and len(value) >= 2 and all(isinstance(v, int | float) for v in value[:2]):
+            return float(value[0]), float(value[1])
+    if isinstance(obj.get("x"), int | float) and isinstance(obj.get("y"), int | float):
+        return float(obj["x"]), float(obj["y"])
+    return None
+
+
+def load_run(path: str | Path, *, progress: Any = None) -> RunData:
+    """Read a recording into :class:`RunData` (robot_edge/recording.py's reader: tolerant of cut-off files)."""
+    from common import keys
+    from robot_edge.recording import KIND_RAW, RecordingSummary, read_recording
+
+    summary = RecordingSummary()
+    run = RunData()
+    first_ns: int | None = None
+    pending: dict[tuple[str, int, int], float] = {}
+    """(console, epoch, seq) -> receipt time of intents not yet echoed."""
+    seen_echo: set[tuple[str, int, int]] = set()
+    robot: str | None = None
+    messages = read_recording(path, summary=summary, progress=progress)
+    for message in messages:
+        if first_ns is None:
+            meta = summary.metadata.get("tetra.recording", {})
+            started = meta.get("started_ns", "")
+            first_ns = min(message.log_time, int(started)) if started.isdigit() else message.log_time
+            robot = meta.get("robot_id") or keys.robot_id_from_key(message.key)
+        t = (message.log_time - first_ns) / 1e9
+        run.end_s = max(run.end_s, t)
+        run.counts[message.key + ("#raw" if message.kind == KIND_RAW else "")] += 1
+        if message.kind in (KIND_RAW, "liveliness"):
+            continue
+        obj = message.json()
+        suffix = message.key.split("/", 2)[2] if message.key.count("/") >= 2 else message.key
+        if message.kind == "state":
+            _add_state(run, t, obj, pending, seen_echo)
+        elif message.kind == "intent":
+            run.in_t.append(t)
+            run.sigma_x.append(float(obj["sigma_x"]))
+            run.sigma_y.append(float(obj["sigma_y"]))
+            pending[(obj["console"], int(obj["epoch"]), int(obj["seq"]))] = t
+            if len(pending) > 10000:  # intents never echoed (edge gone): keep memory bounded
+                for k in list(pending)[:5000]:
+                    del pending[k]
+        elif message.kind == "map":
+            header = obj.get("header") or {}
+            run.map_t.append(t)
+            run.map_bytes.append(int(obj.get("size", 0)))
+            near = header.get("nearest_m")
+            run.nearest.append(float(near) if isinstance(near, int | float) else math.nan)
+            vf = header.get("valid_fraction")
+            run.valid.append(float(vf) if isinstance(vf, int | float) else math.nan)
+        elif suffix == "sim/pose" and isinstance(obj, dict):
+            pos = _position_from(obj)
+            if pos is not None:
+                run.pose_t.append(t)
+                run.x.append(pos[0])
+                run.y.append(pos[1])
+                yaw = _yaw_from(obj)
+                run.yaw.append(math.nan if yaw is None else yaw)
+                run.pose_top.append(_top_from(obj))
+    if first_ns is None:  # nothing at all: still take what the metadata says
+        meta = summary.metadata.get("tetra.recording", {})
+        robot = meta.get("robot_id")
+        started = meta.get("started_ns", "")
+        first_ns = int(started) if started.isdigit() else 0
+    run.robot_id = robot or "?"
+    run.zero_ns = first_ns
+    run.metadata = summary.metadata
+    run.complete = summary.complete
+    run.truncated_at = summary.truncated_at
+    run.read_error = summary.error
+    return run
+
+
+def _add_state(run: RunData, t: float, obj: dict[str, Any], pending: dict[tuple[str, int, int], float],
+               seen_echo: set[tuple[str, int, int]]) -> None:
+    gait, loop, safety = obj["gait"], obj["loop"], obj["safety"]
+    run.st_t.append(t)
+    run.pressures.append([float(p) for p in obj["pressures"]])
+    run.mode.append(str(gait["mode"]))
+    run.rho3.append(float(gait["rho3"]))
+    run.rho4.append(float(gait["rho4"]))
+    run.orientation.append(int(gait["orientation"]))
+    run.st_top.append(obj["pose"]["top_limb"])
+    run.safety.append(str(safety["state"]))
+    run.watchdog.append(bool(safety["watchdog_tripped"]))
+    run.estop.append(bool(safety["estop_latched"]))
+    run.jitter.append((float(loop["jitter_p50"]), float(loop["jitter_p99"]), float(loop["jitter_max"])))
+    run.overruns.append(int(loop["overruns"]))
+    age = safety.get("intent_age")
+    if isinstance(age, int | float):
+        run.intent_age.append(float(age))
+    run.rejected = {str(k): int(v) for k, v in obj["rejected"].items()}
+    echo = obj.get("intent")
+    if echo:
+        ident = (echo["console"], int(echo["epoch"]), int(echo["seq"]))
+        sent = pending.pop(ident, None)
+        if sent is not None and ident not in seen_echo:
+            seen_echo.add(ident)
+            run.echo_latency.append(t - sent)
+            if len(seen_echo) > 20000:
+                seen_echo.clear()
+
+
+# ---------------------------------------------------------------------------------------------------
+# summary
+
+
+def _edges(flags: list[bool]) -> int:
+    """Rising edges (false -> true) in a sequence of flags."""
+    return sum(1 for a, b in zip([False, *flags[:-1]], flags, strict=True) if b and not a)
+
+
+def _topples(run: RunData) -> list[tuple[float, int, int]]:
+    """(time s, old top limb, new top limb) of every change of the detected top limb."""
+    from_pose = any(v is not None for v in run.pose_top)  # ground truth beats the edge's own estimate
+    source_t, source = (run.pose_t, run.pose_top) if from_pose else (run.st_t, run.st_top)
+    out: list[tuple[float, int, int]] = []
+    last: int | None = None
+    for t, top in zip(source_t, source, strict=True):
+        if top is None:
+            continue
+        if last is not None and top != last:
+            out.append((t, last, top))
+        last = top
+    return out
+
+
+def summary_figures(run: RunData) -> list[tuple[str, str]]:
+    """(label, value) rows of the run's summary, with units."""
+    rows: list[tuple[str, str]] = [("robot", run.robot_id)]
+    started = run.metadata.get("tetra.recording", {}).get("started_utc")
+    if started:
+        rows.append(("started (UTC)", started))
+    rows.append(("duration", f"{run.end_s:.1f} s"))
+    rows.append(("file", "complete" if run.complete else
+                 f"cut off: read to byte {run.truncated_at} ({run.read_error})"))
+    end = run.metadata.get("tetra.recording.end", {})
+    if end:
+        rows.append(("recorder drops", f"{end.get('dropped', '?')} of {end.get('received', '?')} messages"))
+    rows.append(("messages", f"{sum(run.counts.values())}"))
+    dur = max(run.end_s, 1e-9)
+    if run.st_t:
+        rows.append(("state rate", f"{len(run.st_t) / dur:.1f} Hz"))
+    if run.in_t:
+        rows.append(("intent rate", f"{len(run.in_t) / dur:.1f} Hz"))
+    if run.map_t:
+        rows.append(("map rate", f"{len(run.map_t) / dur:.1f} Hz, mean {np.mean(run.map_bytes) / 1e3:.1f} kB"))
+    if run.mode:
+        share = Counter(run.mode)
+        rows.append(("gait modes", ", ".join(f"{m} {100 * n / len(run.mode):.0f} %" for m, n in share.most_common())))
+    if run.x:
+        xy = np.column_stack([run.x, run.y])
+        length = float(np.sum(np.hypot(*np.diff(xy, axis=0).T))) if len(xy) > 1 else 0.0
+        net = float(np.hypot(*(xy[-1] - xy[0])))
+        span = max(run.pose_t[-1] - run.pose_t[0], 1e-9)
+        rows.append(("path", f"{length * 1e3:.0f} mm travelled, {net * 1e3:.0f} mm net, "
+                             f"mean speed {length / span * 1e3:.1f} mm/s"))
+        yaw = np.unwrap(np.asarray([v for v in run.yaw if math.isfinite(v)]))
+        if len(yaw) > 1:
+            rows.append(("heading change", f"{math.degrees(float(yaw[-1] - yaw[0])):+.0f} deg"))
+    topples = _topples(run)
+    rows.append(("topples", f"{len(topples)}" + "".join(f"; {t:.1f} s: limb {a} -> {b}" for t, a, b in topples)))
+    if run.jitter:
+        p99 = np.array([j[1] for j in run.jitter]) * 1e3
+        mx = np.array([j[2] for j in run.jitter]) * 1e3
+        rows.append(("loop jitter", f"p99 median {np.median(p99):.2f} ms, worst max {mx.max():.2f} ms, "
+                                    f"overruns {run.overruns[-1]}"))
+    if run.echo_latency:
+        lat = np.array(run.echo_latency) * 1e3
+        rows.append(("command echo latency", f"median {np.median(lat):.1f} ms, p99 {np.percentile(lat, 99):.1f} ms"))
+    if run.st_t:
+        rows.append(("e-stops", str(_edges(run.estop))))
+        rows.append(("watchdog trips", str(_edges(run.watchdog))))
+    if run.rejected:
+        rows.append(("rejected intents", ", ".join(f"{k} {v}" for k, v in sorted(run.rejected.items()))))
+    raw = sum(n for k, n in run.counts.items() if k.endswith("#raw"))
+    if raw:
+        rows.append(("malformed messages", str(raw)))
+    return rows
+
+
+# ---------------------------------------------------------------------------------------------------
+# figures
+
+
+def _style() -> dict[str, Any]:
+    return {"font.size": 8, "axes.titlesize": 9, "axes.labelsize": 8, "legend.fontsize": 7,
+            "xtick.labelsize": 7, "ytick.labelsize": 7, "axes.grid": True, "grid.alpha": 0.3,
+            "axes.spines.top": False, "axes.spines.right": False, "savefig.dpi": DPI,
+            "figure.dpi": DPI, "lines.linewidth": 0.9}
+
+
+def _no_data(ax: Any, text: str) -> None:
+    ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes, color="0.4")
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def _mark_topples(axes: Any, run: RunData) -> None:
+    for t, _, _ in _topples(run):
+        for ax in axes:
+            ax.axvline(t, color="#CC79A7", lw=0.8, ls="--", zorder=0)
+
+
+def fig_pressures(run: RunData, plt: Any) -> Any:
+    fig, axes = plt.subplots(4, 1, figsize=(WIDTH, 6.0), sharex=True)
+    if not run.st_t:
+        for ax in axes:
+            _no_data(ax, "no state recorded")
+    else:
+        t = np.asarray(run.st_t)
+        p = np.asarray(run.pressures)
+        for limb, ax in enumerate(axes):
+            for pma in range(3):
+                ax.plot(t, p[:, 3 * limb + pma], color=LIMB_COLOURS[pma], ls=LINE_STYLES[pma], label=f"PMA {pma + 1}")
+            ax.set_ylabel(f"Limb {limb + 1}\n$P$ (bar)")
+            ax.set_ylim(-0.1, max(3.1, float(p.max()) + 0.1))
+        axes[0].legend(ncol=3, loc="upper right", frameon=False)
+        axes[-1].set_xlabel("time (s)")
+        _mark_topples(axes, run)
+    fig.suptitle("Commanded PMA pressures by physical limb")
+    fig.align_ylabels(axes)
+    return fig
+
+
+def fig_gait(run: RunData, plt: Any) -> Any:
+    fig, axes = plt.subplots(3, 1, figsize=(WIDTH, 5.0), sharex=True,
+                             gridspec_kw={"height_ratios": [1.2, 1.0, 1.2]})
+    ax_stick, ax_mode, ax_rho = axes
+    if run.in_t:
+        ax_stick.plot(run.in_t, run.sigma_x, color=LIMB_COLOURS[0], label=r"$\sigma_x$ (turn)")
+        ax_stick.plot(run.in_t, run.sigma_y, color=LIMB_COLOURS[1], ls="--", label=r"$\sigma_y$ (forward)")
+        ax_stick.legend(ncol=2, loc="upper right", frameon=False)
+        ax_stick.set_ylabel("stick")
+    else:
+        _no_data(ax_stick, "no intents recorded")
+    if run.st_t:
+        try:
+            from common.joystick import GaitMode
+
+            order = [m.value for m in GaitMode]
+        except ImportError:  # an older checkout: the modes seen, in order of appearance
+            order = []
+        order += [m for m in dict.fromkeys(run.mode) if m not in order]
+        used = [m for m in order if m in set(run.mode)]
+        index = {m: i for i, m in enumerate(used)}
+        ax_mode.step(run.st_t, [index[m] for m in run.mode], where="post", color="0.2")
+        ax_mode.set_yticks(range(len(used)), used)
+        ax_mode.set_ylim(-0.5, len(used) - 0.5)
+        ax_mode.set_ylabel("mode")
+        ax_rho.plot(run.st_t, run.rho3, color=LIMB_COLOURS[0], label=r"$\rho_3$")
+        ax_rho.plot(run.st_t, run.rho4, color=LIMB_COLOURS[1], ls="--", label=r"$\rho_4$")
+        ax_rho.set_ylabel(r"$\rho$ (m)")
+        ax_rho.legend(ncol=2, loc="upper right", frameon=False)
+        ax_rho.set_xlabel("time (s)")
+        _mark_topples(axes, run)
+    else:
+        _no_data(ax_mode, "no state recorded")
+        _no_data(ax_rho, "no state recorded")
+    fig.suptitle("Stick input, gait mode and limb-tip radii (Fig. 5 in time)")
+    fig.align_ylabels(axes)
+    return fig
+
+
+def fig_path(run: RunData, plt: Any) -> Any:
+    from matplotlib.collections import LineCollection
+
+    fig, ax = plt.subplots(figsize=(WIDTH * 0.62, WIDTH * 0.55))
+    if len(run.x) < 1:
+        _no_data(ax, "no pose recorded (the simulation publishes one on sim/pose)")
+        fig.suptitle("Path from above")
+        return fig
+    x, y, t = (np.asarray(v) * s for v, s in ((run.x, 1e3), (run.y, 1e3), (run.pose_t, 1.0)))
+    if len(x) > 1:
+        segments = np.stack([np.column_stack([x[:-1], y[:-1]]), np.column_stack([x[1:], y[1:]])], axis=1)
+        lines = LineCollection(segments, cmap="viridis", linewidths=1.6)
+        lines.set_array(t[:-1])
+        ax.add_collection(lines)
+        bar = fig.colorbar(lines, ax=ax, pad=0.02)
+        bar.set_label("time (s)")
+    span = max(float(np.ptp(x)), float(np.ptp(y)), 10.0)
+    yaw = np.asarray(run.yaw)
+    step = max(1, len(t) // 12)
+    ok = np.isfinite(yaw)
+    idx = np.arange(0, len(t), step)
+    idx = idx[ok[idx]]
+    if len(idx):
+        ax.quiver(x[idx], y[idx], np.cos(yaw[idx]), np.sin(yaw[idx]), angles="xy", scale_units="xy",
+                  scale=1.0 / (0.08 * span), width=0.004, color="0.25", label="heading")
+    ax.plot(x[0], y[0], "o", color="#009E73", ms=6, label="start")
+    ax.plot(x[-1], y[-1], "s", color="#0072B2", ms=6, label="end")
+    for i, (tt, a, b) in enumerate(_topples(run)):
+        k = int(np.searchsorted(t, tt).clip(0, len(t) - 1))
+        ax.plot(x[k], y[k], "X", color="#CC79A7", ms=9, mec="k", mew=0.5, label="topple" if i == 0 else None)
+        ax.annotate(f"{a}\u2192{b}", (x[k], y[k]), textcoords="offset points", xytext=(5, 5), fontsize=7)
+    ax.plot(x, y, alpha=0.0)  # data limits for the LineCollection, which does not autoscale
+    ax.margins(0.08)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("world $x$ (mm)")
+    ax.set_ylabel("world $y$ (mm)")
+    ax.legend(loc="best", frameon=False)
+    fig.suptitle("Path and heading from above")
+    return fig
+
+
+def fig_timing(run: RunData, plt: Any) -> Any:
+    fig, axes = plt.subplots(1, 3, figsize=(WIDTH, 2.6))
+    ax_j, ax_l, ax_a = axes
+    if run.jitter:
+        j = np.asarray(run.jitter) * 1e3
+        top = max(float(j.max()), 1e-3)
+        bins = np.linspace(0.0, top * 1.05, 40)
+        for k, (label, colour) in enumerate((("p50", LIMB_COLOURS[2]), ("p99", LIMB_COLOURS[0]),
+                                             ("max", LIMB_COLOURS[1]))):
+            ax_j.hist(j[:, k], bins=bins, histtype="step", color=colour, label=label, lw=1.0)
+        ax_j.set_yscale("log")
+        ax_j.set_xlabel("period error (ms)")
+        ax_j.set_ylabel("state messages")
+        ax_j.legend(frameon=False)
+    else:
+        _no_data(ax_j, "no loop statistics")
+    ax_j.set_title("control-loop jitter (per window)")
+    if run.echo_latency:
+        lat = np.asarray(run.echo_latency) * 1e3
+        ax_l.hist(lat, bins=40, color=LIMB_COLOURS[0], alpha=0.8)
+        ax_l.axvline(float(np.median(lat)), color="k", lw=0.8, ls="--")
+        ax_l.set_xlabel("intent -> echoing state (ms)")
+        ax_l.set_ylabel("intents")
+    else:
+        _no_data(ax_l, "no echoed intents")
+    ax_l.set_title("command latency")
+    if run.intent_age:
+        age = np.asarray(run.intent_age) * 1e3
+        ax_a.hist(age, bins=40, color=LIMB_COLOURS[2], alpha=0.8)
+        ax_a.set_xlabel("intent age at the edge (ms)")
+    else:
+        _no_data(ax_a, "no intent ages")
+    ax_a.set_title("age of the applied intent")
+    return fig
+
+
+def fig_maps(run: RunData, plt: Any) -> Any:
+    fig, axes = plt.subplots(3, 1, figsize=(WIDTH, 4.6), sharex=True)
+    ax_rate, ax_size, ax_near = axes
+    if run.map_t:
+        t = np.asarray(run.map_t)
+        edges = np.arange(0.0, max(float(t.max()), 1.0) + 1.0, 1.0)
+        counts, _ = np.histogram(t, bins=edges)
+        ax_rate.step(edges[:-1], counts, where="post", color=LIMB_COLOURS[0])
+        ax_rate.set_ylabel("maps/s")
+        ax_size.plot(t, np.asarray(run.map_bytes) / 1e3, ".", ms=1.5, color=LIMB_COLOURS[1])
+        ax_size.set_ylabel("size (kB)")
+        near = np.asarray(run.nearest)
+        if np.isfinite(near).any():
+            ax_near.plot(t, near, ".", ms=1.5, color=LIMB_COLOURS[2])
+            ax_near.set_ylabel("nearest (m)")
+        else:
+            _no_data(ax_near, "no obstacle distances in the map headers")
+        ax_near.set_xlabel("time (s)")
+    else:
+        for ax in axes:
+            _no_data(ax, "no disparity maps recorded")
+    fig.suptitle("Disparity maps: rate, size, nearest obstacle")
+    fig.align_ylabels(axes)
+    return fig
+
+
+_DRAW: Final = {"pressures.png": fig_pressures, "gait.png": fig_gait, "path.png": fig_path,
+                "timing.png": fig_timing, "maps.png": fig_maps}
+
+
+def write_report(recording: str | Path, out_dir: str | Path, *, progress: Any = None) -> list[Path]:
+    """Read ``recording`` and write every figure and ``index.md`` into ``out_dir``; returns the paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run = load_run(recording, progress=progress)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    with plt.rc_context(_style()):
+        for name in FIGURES:
+            fig = _DRAW[name](run, plt)
+            try:
+                fig.tight_layout()
+                path = out / name
+                fig.savefig(path, dpi=DPI)
+                written.append(path)
+            finally:
+                plt.close(fig)
+    index = out / "index.md"
+    index.write_text(_index(run, Path(recording).name))
+    (out / "summary.json").write_text(json.dumps(dict(summary_figures(run)), indent=1) + "\n")
+    return [*written, index, out / "summary.json"]
+
+
+def _index(run: RunData, name: str) -> str:
+    captions = {
+        "pressures.png": "The 12 commanded pressures, one panel per physical limb (dashed verticals: topples).",
+        "gait.png": "Stick input, gait mode and the limb-tip radii rho3, rho4 over time.",
+        "path.png": "Path and heading seen from above, coloured by time; X marks a topple (old -> new top limb).",
+        "timing.png": "Control-loop jitter of the edge (windowed p50/p99/max per state), command latency "
+                      "(recorder receipt of an intent to the first state echoing it: includes up to one state "
+                      "period) and the edge-side age of the intent in use.",
+        "maps.png": "Disparity maps per second, their size and the nearest obstacle from their headers.",
+    }
+    lines = [f"# Session report: {name}", "", "| | |", "| --- | --- |"]
+    lines += [f"| {label} | {value} |" for label, value in summary_figures(run)]
+    lines += [""]
+    topics = sorted(run.counts.items())
+    if topics:
+        lines += ["| topic | messages |", "| --- | ---: |"] + [f"| `{k}` | {n} |" for k, n in topics] + [""]
+    for fig in FIGURES:
+        lines += [f"## {fig[:-4]}", "", f"![{fig[:-4]}]({fig})", "", captions[fig], ""]
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    """Entry point of ``tetra report run.mcap -o report/``."""
+    parser = argparse.ArgumentParser(prog="tetra report", description=__doc__.splitlines()[0])
+    parser.add_argument("recording", type=Path, help="MCAP file written by tetra record / --record")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="directory for the figures and index.md")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    try:
+        from robot_edge.recording import Progress, RecordingError
+    except ImportError as exc:
+        print(f"tetra report: {exc}", file=sys.stderr)
+        return 2
+    if not args.recording.is_file():
+        print(f"tetra report: {args.recording}: no such recording", file=sys.stderr)
+        return 2
+    progress = Progress(f"reading {args.recording.name}", enabled=not args.quiet)
+    try:
+        paths = write_report(args.recording, args.output, progress=progress)
+    except (RecordingError, OSError) as exc:
+        progress.close()
+        print(f"tetra report: {exc}", file=sys.stderr)
+        return 1
+    except ImportError as exc:
+        progress.close()
+        print(f"tetra report: needs matplotlib and mcap (pip install 'tetra-teleop[record]'): {exc}", file=sys.stderr)
+        return 2
+    progress.close()
+    print(f"tetra report: wrote {len(paths)} files to {args.output}/ (open {args.output / 'index.md'})",
+          file=sys.stderr)
+    return 0

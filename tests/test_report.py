@@ -1,0 +1,165 @@
+"""tetra report: every figure written as a valid PNG from a recording, an empty one and a cut-off one;
+the numbers behind them checked against independent computations."""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+from pathlib import Path
+
+import msgpack
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+from common import keys, protocol
+from console.report import FIGURES, _top_from, _yaw_from, load_run, main, summary_figures
+from robot_edge.recording import Recorder
+from tests.test_recording import ROBOT, session_messages
+from tests.test_replay import record_timed
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def png_size(path: Path) -> tuple[int, int]:
+    """(width, height) from the IHDR chunk, after checking the signature, IHDR and the IEND trailer."""
+    data = path.read_bytes()
+    assert data[:8] == PNG_SIGNATURE, f"{path.name} is not a PNG"
+    length, kind = struct.unpack(">I4s", data[8:16])
+    assert kind == b"IHDR" and length == 13
+    assert data[-8:-4] == b"IEND", f"{path.name} has no IEND chunk (truncated)"
+    width, height = struct.unpack(">II", data[16:24])
+    return int(width), int(height)
+
+
+def check_figures(out: Path, *, min_bytes: int) -> None:
+    import matplotlib.image
+
+    for name in FIGURES:
+        path = out / name
+        assert path.is_file(), name
+        width, height = png_size(path)
+        assert 800 <= width <= 3000 and 400 <= height <= 3000, (name, width, height)
+        assert min_bytes <= path.stat().st_size <= 5_000_000, (name, path.stat().st_size)
+        pixels = matplotlib.image.imread(path)  # decodes completely
+        assert pixels.shape[:2] == (height, width)
+        assert float(np.std(pixels)) > 0.01, f"{name} is blank"
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("report") / "run.mcap"
+    record_timed(path, session_messages(seconds=3.0))
+    return path
+
+
+@pytest.mark.slow
+def test_report_writes_every_figure_and_an_index(recording: Path, tmp_path: Path) -> None:
+    out = tmp_path / "report"
+    assert main([str(recording), "-o", str(out), "-q"]) == 0
+    check_figures(out, min_bytes=20_000)
+    index = (out / "index.md").read_text()
+    for name in FIGURES:
+        assert f"]({name})" in index
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["robot"] == ROBOT and summary["file"] == "complete"
+    assert summary["topples"].startswith("1;") and "limb 1 -> 4" in summary["topples"]
+
+
+@pytest.mark.slow
+def test_report_of_an_empty_recording_still_writes_every_figure(tmp_path: Path) -> None:
+    path = tmp_path / "empty.mcap"
+    Recorder(path, ROBOT).open().close()
+    out = tmp_path / "report"
+    assert main([str(path), "-o", str(out), "-q"]) == 0
+    check_figures(out, min_bytes=2_000)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["messages"] == "0" and summary["duration"] == "0.0 s"
+
+
+@pytest.mark.slow
+def test_report_of_a_cut_off_recording_says_so(recording: Path, tmp_path: Path) -> None:
+    cut = tmp_path / "cut.mcap"
+    blob = recording.read_bytes()
+    cut.write_bytes(blob[: len(blob) // 2])
+    out = tmp_path / "report"
+    assert main([str(cut), "-o", str(out), "-q"]) == 0
+    check_figures(out, min_bytes=2_000)
+    assert "cut off: read to byte" in (out / "index.md").read_text()
+
+
+def test_extracted_series_match_what_was_recorded(recording: Path) -> None:
+    run = load_run(recording)
+    messages = session_messages(seconds=3.0)
+    states = [protocol.decode_state(p) for _, k, p in messages if k == keys.state(ROBOT)]
+    assert np.array_equal(np.asarray(run.pressures), np.asarray([s.pressures for s in states]))
+    assert run.mode == [s.gait.mode for s in states]
+    assert run.rho3 == [s.gait.rho3 for s in states]
+    assert run.st_t == pytest.approx([t for t, k, _ in messages if k == keys.state(ROBOT)], abs=1e-9)
+    intents = [protocol.decode_intent(p) for _, k, p in messages if k == keys.intent(ROBOT)]
+    assert run.sigma_x == [i.sigma_x for i in intents]
+    assert len(run.map_t) == sum(1 for _, k, _ in messages if k == keys.disparity(ROBOT))
+    assert np.all(np.isfinite(run.nearest)) and np.all((np.asarray(run.valid) > 0.7) & (np.asarray(run.valid) < 0.9))
+
+
+def test_path_summary_against_the_analytic_path(recording: Path) -> None:
+    run = load_run(recording)
+    rows = dict(summary_figures(run))
+    # session_messages moves the robot along x = 0.02 t, y = 0.005 t^2 (m), poses every 20 ms from 1 ms
+    t0, t1 = run.pose_t[0], run.pose_t[-1]
+    length, _ = quad(lambda t: math.hypot(0.02, 0.01 * t), t0, t1)
+    reported = float(rows["path"].split(" mm travelled")[0])
+    assert reported == pytest.approx(length * 1e3, abs=0.5)  # chords of a gentle curve: sub-mm shorter
+    yaw_end = -0.3 * (t1 - 1.5)
+    assert float(rows["heading change"].split(" deg")[0]) == pytest.approx(math.degrees(yaw_end), abs=1.0)
+
+
+def test_command_latency_pairs_each_intent_with_its_first_echo(tmp_path: Path) -> None:
+    path = tmp_path / "echo.mcap"
+    base = protocol.RobotState(robot_id=ROBOT, seq=0, time=0.0, pressures=(0.5,) * 12)
+
+    def state(seq: int, echo: int | None) -> bytes:
+        import dataclasses
+
+        e = None if echo is None else protocol.IntentEcho(seq=echo, epoch=1, sent=0.0, console_id="op")
+        return protocol.encode_state(dataclasses.replace(base, seq=seq, intent=e))
+
+    def intent(seq: int) -> bytes:
+        return protocol.encode_intent(protocol.Intent(seq=seq, sent=0.0, console_id="op", epoch=1))
+
+    timeline = [(0.000, keys.intent(ROBOT), intent(0)), (0.010, keys.state(ROBOT), state(0, None)),
+                (0.025, keys.state(ROBOT), state(1, 0)), (0.030, keys.intent(ROBOT), intent(1)),
+                (0.045, keys.state(ROBOT), state(2, 0)), (0.070, keys.state(ROBOT), state(3, 1))]
+    record_timed(path, timeline)
+    run = load_run(path)
+    assert run.echo_latency == pytest.approx([0.025, 0.040], abs=1e-9)
+
+
+def test_pose_fields_in_every_form_give_the_same_heading_and_top_limb() -> None:
+    yaw = 0.7
+    c, s = math.cos(yaw), math.sin(yaw)
+    rotation = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    quat = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+    flat = [v for row in rotation for v in row]
+    for obj in ({"rotation": rotation}, {"rotation": flat}, {"quaternion": quat}, {"heading": yaw}):
+        assert _yaw_from(obj) == pytest.approx(yaw, abs=1e-12)
+    assert _top_from({"rotation": rotation}) == 1  # as built: Limb1 up
+    flipped = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]  # upside down: Limb1 points down
+    assert _top_from({"rotation": flipped}) != 1
+    assert _top_from({"top_limb": 3, "rotation": rotation}) == 3
+    assert _yaw_from({"position": [0, 0, 0]}) is None
+
+
+def test_malformed_messages_are_counted_not_fatal(tmp_path: Path) -> None:
+    path = tmp_path / "bad.mcap"
+    timeline = [(0.0, keys.state(ROBOT), b"\xc1garbage"), (0.1, keys.sim_pose(ROBOT), msgpack.packb({"x": "?"})),
+                (0.2, keys.intent(ROBOT), msgpack.packb({"schema": 1}))]
+    record_timed(path, timeline)
+    run = load_run(path)
+    rows = dict(summary_figures(run))
+    assert rows["malformed messages"] == "2" and run.x == []
+
+
+def test_cli_refuses_a_missing_file(tmp_path: Path) -> None:
+    assert main([str(tmp_path / "missing.mcap"), "-o", str(tmp_path / "r"), "-q"]) == 2
