@@ -16,6 +16,7 @@ with the ground-truth depth of every pixel, for tests.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 import time
@@ -135,7 +136,9 @@ class SimCamera(Camera):
         except (ValueError, RuntimeError, OSError) as exc:
             raise CameraError(f"sim camera: cannot build the simulated robot: {exc}") from exc
         self.simulation = sim.acquire()
-        self.config = sim.camera_config  # the cameras in the model are what gets rendered
+        # The optics are those of the cameras built into the model; the frame rate and file are this driver's.
+        own = self.config
+        self.config = dataclasses.replace(sim.camera_config, fps=own.fps, calibration_file=own.calibration_file)
         self._write_calibration()
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="tetra-sim-camera", daemon=True)

@@ -12,6 +12,10 @@ simulation exactly as the edge would send them, and the ground truth is sampled 
 - the fraction of time each tip is off the floor (the swing half of a stiff limb lifts it).
 
 Nothing here is scripted motion: the only inputs to the physics are the 12 pressures.
+
+After a remap (``command.orientation`` not 0) every measurement is taken in the *role* frame: the body
+rotation R times the orientation's g (:mod:`common.remap`), i.e. the frame in which the gaits' "forward"
+and "Limb1 up" are meant, so a remapped robot is measured exactly like an as-built one.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from numpy.typing import NDArray
 from common.gait import GaitCommand, GaitCore, GaitState
 from common.kinematics.mass import stability_margin, support_polygon
 from common.kinematics.robot import LIMB_COUNT
+from common.remap import ORIENTATIONS
 from robot_edge.sim.simulation import Pose, Simulation
 
 FloatArray = NDArray[np.float64]
@@ -46,13 +51,13 @@ class Trial:
     start: Pose
     end: Pose
     forward: float = 0.0
-    """m. Displacement of the hub along the starting heading (+X of the starting {O_R} on the floor)."""
+    """m. Displacement of the hub along the starting heading (+X of the starting role frame on the floor)."""
     lateral: float = 0.0
     """m. Displacement to the left of the starting heading."""
     heading_change: float = 0.0
     """rad. Accumulated (unwrapped) heading change, anti-clockwise positive."""
     max_tilt: float = 0.0
-    """rad. Largest angle of Limb1's axis from the world vertical."""
+    """rad. Largest angle of the role Limb1's axis (the limb on top) from the world vertical."""
     mean_tilt: float = 0.0
     """rad. Mean angle of Limb1's axis from the vertical."""
     tipping_events: int = 0
@@ -116,8 +121,18 @@ def run_gait(
     dt = 1.0 / control_rate
     steps_per_tick = max(1, round(dt / sim.config.timestep))
     ticks = max(1, round(seconds / dt))
+    g = ORIENTATIONS[command.orientation].rotation
+
+    def role(pose: Pose) -> FloatArray:
+        out: FloatArray = pose.rotation @ g
+        return out
+
+    def heading(pose: Pose) -> float:
+        r = role(pose)
+        return math.atan2(float(r[1, 0]), float(r[0, 0]))
+
     start = sim.pose()
-    heading0 = start.heading
+    heading0 = heading(start)
     prev_heading = heading0
     unwrapped = 0.0
     tilts: list[float] = []
@@ -134,10 +149,11 @@ def run_gait(
         if tick % sample_every:
             continue
         pose = sim.pose()
-        dpsi = (pose.heading - prev_heading + math.pi) % (2.0 * math.pi) - math.pi
+        now = heading(pose)
+        dpsi = (now - prev_heading + math.pi) % (2.0 * math.pi) - math.pi
         unwrapped += dpsi
-        prev_heading = pose.heading
-        tilt = math.acos(max(-1.0, min(1.0, float(pose.rotation[2, 2]))))
+        prev_heading = now
+        tilt = math.acos(max(-1.0, min(1.0, float(role(pose)[2, 2]))))
         tilts.append(tilt)
         if not tipped and tilt > threshold:
             tipping += 1
@@ -169,5 +185,5 @@ def run_gait(
         min_margin=min(margins) if margins else math.inf,
         mean_margin=float(np.mean(margins)) if margins else math.nan,
         lift_fraction=lifted / max(samples, 1),
-        final_upright=float(end.rotation[2, 2]),
+        final_upright=float(role(end)[2, 2]),
     )

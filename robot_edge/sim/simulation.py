@@ -19,6 +19,7 @@ one lock, so the regulator driver, the camera and the state reader may call in f
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import threading
@@ -432,9 +433,14 @@ def shared_simulation(
             raise TypeError(f"shared[{SHARED_KEY!r}] holds a {type(existing).__name__}, not a Simulation")
         if sim is not None and sim != existing.config:
             log.warning("a simulated device asked for %s but the shared world was built with %s", sim, existing.config)
-        if camera is not None and camera != existing.camera_config:
+        if camera is not None and _optics(camera) != _optics(existing.camera_config):
             log.warning("the shared world's cameras were built with %s, not %s", existing.camera_config, camera)
         return existing
     created = Simulation(robot, sim, camera, threaded=threaded)
     shared[SHARED_KEY] = created
     return created
+
+
+def _optics(camera: SimCameraConfig) -> SimCameraConfig:
+    """The camera settings that are built into the model (not the frame rate or the calibration file)."""
+    return dataclasses.replace(camera, fps=1.0, calibration_file="")

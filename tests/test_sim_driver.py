@@ -1,0 +1,162 @@
+"""The ``sim`` regulator driver and the simulated camera as the edge builds them (through the factories)."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from common.config import ConfigError, RobotConfig
+from robot_edge.camera.base import CameraError
+from robot_edge.camera.factory import open_camera
+from robot_edge.regulators.base import RegulatorError
+from robot_edge.regulators.factory import open_regulator
+from robot_edge.sim.camera import StereoRenderer, ideal_calibration
+from robot_edge.sim.config import SimCameraConfig, SimConfig
+from robot_edge.sim.driver import SimRegulatorDriver
+from robot_edge.sim.simulation import SHARED_KEY, Simulation
+from robot_edge.vision.calibration import StereoCalibration
+
+pytestmark = pytest.mark.sim
+
+ROBOT = RobotConfig()
+
+
+def _wait_for(predicate, timeout: float = 20.0) -> bool:  # type: ignore[no-untyped-def]
+    """Poll ``predicate`` until true or ``timeout`` s (a liveness wait, not a speed requirement)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return False
+
+
+def test_factory_builds_the_sim_driver_and_write_returns_the_clamped_command() -> None:
+    shared: dict[str, object] = {}
+    driver = open_regulator("sim", {"world": "carpet", "regulator_tau": 0.1}, ROBOT, shared)
+    assert isinstance(driver, SimRegulatorDriver)
+    with driver:
+        sim = shared[SHARED_KEY]
+        assert isinstance(sim, Simulation) and sim.running
+        request = np.array([0.5, 1.0, 4.0, -1.0, math.nan, 2.0, 0.5, 0.5, 0.5, math.inf, 0.5, 0.5])
+        out = driver.write(request)
+        expected = np.array([0.5, 1.0, 3.0, 0.0, 0.0, 2.0, 0.5, 0.5, 0.5, 0.0, 0.5, 0.5])
+        np.testing.assert_array_equal(out, expected)
+        np.testing.assert_array_equal(sim.commanded_pressures, expected)
+        # The real-time thread advances the physics and the lagged pressures follow the command.
+        assert _wait_for(lambda: sim.time > 0.5)
+        assert abs(sim.pressures[2] - 3.0) < 0.1
+        assert driver.status()["world"] == "carpet"
+        # The edge reads the IMU orientation through shared["orientation"].
+        rotation = shared["orientation"]()  # type: ignore[operator]
+        np.testing.assert_allclose(rotation @ rotation.T, np.eye(3), atol=1e-9)
+    assert not sim.running
+    np.testing.assert_array_equal(sim.commanded_pressures, sim.rest_pressures)  # close -> limbs at rest
+    with pytest.raises(RegulatorError):
+        driver.write(np.full(12, 0.5))
+
+
+def test_sim_driver_rejects_unknown_keys_and_bad_values() -> None:
+    with pytest.raises(ConfigError, match="stifness"):
+        SimRegulatorDriver({"stifness": 1.0}, ROBOT, {})
+    with pytest.raises(ConfigError, match="regulator_tau"):
+        SimRegulatorDriver({"regulator_tau": -0.1}, ROBOT, {})
+    with pytest.raises(RegulatorError, match="12 pressures"):
+        d = SimRegulatorDriver({}, ROBOT, {SHARED_KEY: Simulation(ROBOT, threaded=False)})
+        with d:
+            d.write(np.zeros(5))
+
+
+def test_driver_reuses_a_simulation_in_shared_and_does_not_start_its_thread_when_unthreaded() -> None:
+    sim = Simulation(ROBOT, threaded=False)
+    shared: dict[str, object] = {SHARED_KEY: sim}
+    with SimRegulatorDriver({}, ROBOT, shared) as driver:
+        assert shared[SHARED_KEY] is sim and not sim.running
+        driver.write(np.full(12, 1.0))
+        sim.run_for(0.2)  # the caller steps it: faster than real time
+        assert sim.time == pytest.approx(0.2)
+        assert np.all(sim.pressures > 0.5)
+
+
+def test_stereo_render_is_the_merged_format_and_its_depth_matches_the_floor_geometry() -> None:
+    sim = Simulation(ROBOT, threaded=False)
+    sim.run_for(0.5)
+    renderer = StereoRenderer(sim)
+    try:
+        frame = renderer.merged_bgr()
+        depth_left, _ = renderer.render_depth()
+    finally:
+        renderer.close()
+    cfg = sim.camera_config
+    assert frame.shape == (240, 640, 3) and frame.dtype == np.uint8
+    assert not np.array_equal(frame[:, :320], frame[:, 320:])  # two viewpoints, not one image twice
+    # Independent oracle: the floor seen by the left eye. A pixel row v below the horizon looks down at
+    # angle a = tilt + atan((v - cy) / f) (camera pitched down by tilt); the floor at height h below the
+    # optical centre is at range h / sin(a) and at depth (along the optical axis) range * cos(a - tilt).
+    mj = sim._mj
+    cam_id = mj.mj_name2id(sim.model, mj.mjtObj.mjOBJ_CAMERA, "cam_left")
+    height = float(sim.data.cam_xpos[cam_id][2])
+    forward = -sim.data.cam_xmat[cam_id].reshape(3, 3)[:, 2]
+    tilt = -math.asin(forward[2])
+    f, cy = cfg.focal_px, (cfg.height - 1) / 2.0
+    for v in (200, 220, 239):
+        a = tilt + math.atan((v - cy) / f)
+        expected = height / math.sin(a) * math.cos(a - tilt)
+        assert depth_left[v, cfg.width // 2] == pytest.approx(expected, rel=0.01)
+
+
+def test_block_matching_on_the_render_with_the_written_calibration_recovers_the_true_depth(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import cv2
+
+    sim = Simulation(ROBOT, SimConfig(world="obstacle_course"), threaded=False)
+    sim.place(0.15, 0.3, 0.3)
+    sim.run_for(0.5)
+    renderer = StereoRenderer(sim)
+    try:
+        frame = renderer.merged_bgr()
+        truth, _ = renderer.render_depth()
+    finally:
+        renderer.close()
+    path = tmp_path / "sim_calibration.yaml"
+    ideal_calibration(sim.camera_config).save(path)
+    cal = StereoCalibration.load(path)
+    assert cal.baseline_m == pytest.approx(0.060)
+    assert cal.focal_px == pytest.approx(sim.camera_config.focal_px)
+    grey = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+    bm = cv2.StereoBM_create(numDisparities=64, blockSize=21)  # the paper's block size (Sec. V-D)
+    disparity = bm.compute(grey[:, :320], grey[:, 320:]).astype(np.float64) / 16.0
+    valid = (disparity > 0) & (truth < 3.0)
+    assert valid.mean() > 0.15  # the random-dot textures give the matcher something to match
+    depth = cal.focal_px * cal.baseline_m / disparity[valid]
+    rel = np.abs(depth - truth[valid]) / truth[valid]
+    assert np.median(rel) < 0.05
+
+
+def test_sim_camera_through_the_factory_delivers_frames_as_simulated_time_passes(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    sim = Simulation(ROBOT, camera=SimCameraConfig(fps=20.0), threaded=False)
+    shared: dict[str, object] = {SHARED_KEY: sim, "config_dir": tmp_path}
+    camera = open_camera({"driver": "sim", "fps": 20.0, "calibration_file": "cal/sim.yaml"}, ROBOT, shared)
+    with camera:
+        first = camera.read(timeout=30.0)
+        assert first is not None and first.image.shape == (240, 640, 3)
+        assert first.left.shape == (240, 320, 3)
+        assert camera.read(timeout=0.2) is None  # simulated time stands still: no new frame
+        sim.run_for(0.2)  # four frame periods of simulated time
+        second = camera.read(timeout=30.0)
+        assert second is not None and second.sequence > first.sequence
+        status = camera.status()
+        assert status["driver"] == "sim" and status["connected"]
+    assert (tmp_path / "cal" / "sim.yaml").exists()
+    assert StereoCalibration.load(tmp_path / "cal" / "sim.yaml").image_size == (320, 240)
+    with pytest.raises(CameraError):
+        camera.read(timeout=0.0)
+
+
+def test_sim_camera_rejects_unknown_keys() -> None:
+    with pytest.raises(CameraError, match="unknown key"):
+        open_camera({"driver": "sim", "fov": 50}, ROBOT, {})
