@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import platform
 import statistics
 import sys
@@ -115,13 +116,14 @@ def main(argv: list[str] | None = None) -> int:
     p_diff = float(np.max(np.abs(np.array([b[3] for b in base]) - p_v)))
     scalar_diff = max(abs(scalar_ik(a, b)[1] - v) for a, b, v in zip(xs, ys, phi_v.tolist(), strict=True))
 
-    command = "  ".join(["   ", ".venv/bin/python bench/bench_ik.py", *(argv if argv is not None else sys.argv[1:])])
+    command = " ".join([".venv/bin/python bench/bench_ik.py", *(argv if argv is not None else sys.argv[1:])])
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print("## Limb inverse kinematics (bench/bench_ik.py)")
     print()
     print("Eq. (5a), (5b), (1) and the pressure map for limb-tip targets spread uniformly over the workspace")
     print(f"({args.targets:,} targets per vectorised call; median of {args.repeats}; baseline on {len(xs):,} of them).")
     print(f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
-          f"NumPy {np.__version__}.")
+          f"NumPy {np.__version__}; {os.cpu_count()} cores, load average {load:.1f} during the run.")
     print()
     print("| path | limb IK per second | per target |")
     print("| --- | ---: | ---: |")
@@ -138,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print("Reproduce with:")
     print()
-    print(command)
+    print(f"    {command}")
     return 0
 
 
