@@ -62,9 +62,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Final, Literal, NamedTuple, get_args
 
+import numpy as np
+
 from common.config import RobotConfig
 from common.joystick import GaitMode, StickDecision, decide
-from common.kinematics.module import g_inverse_scalar
+from common.kinematics.module import G_MAX, g_inverse, g_inverse_scalar, g_prime
 from common.remap import ORIENTATIONS
 
 __all__ = [
@@ -245,7 +247,7 @@ class GaitCore:
         self._cog_reach = gait.cog_shift_reach
         self._correction_rho = min(gait.correction_rho, gait.rho_max)
         if phi_solver is None:
-            self._phi_solver: Callable[[float], float] = _saturating_g_inverse
+            self._phi_solver: Callable[[float], float] = phi_of_ratio
             self._use_cache = True
         else:
             self._phi_solver = phi_solver
@@ -492,7 +494,47 @@ def _slew(value: float, target: float, max_step: float) -> float:
     return target
 
 
-def _saturating_g_inverse(s: float) -> float:
-    """Eq. (5b) on the control path: never raises for a target past the rim (the config bounds rho_max
-    to the workspace, but Limb1's CoG reach is only bounded by its own range check)."""
-    return g_inverse_scalar(s, saturate=True)
+def _build_phi_table(intervals: int, s_table: float) -> tuple[list[float], list[float], list[float], list[float]]:
+    """Hermite-cubic coefficients of phi(s) on ``intervals`` uniform intervals of [0, s_table]."""
+    s = np.linspace(0.0, s_table, intervals + 1)
+    phi = g_inverse(s)
+    slope = (s_table / intervals) / g_prime(phi)  # dphi/ds, scaled to the unit interval
+    p0, p1, m0, m1 = phi[:-1], phi[1:], slope[:-1], slope[1:]
+    # p0 + t (m0 + t (c2 + t c3)) on t in [0, 1]. Plain lists: indexing a list of floats is several
+    # times cheaper than indexing a NumPy array from Python.
+    c2 = 3.0 * (p1 - p0) - 2.0 * m0 - m1
+    c3 = 2.0 * (p0 - p1) + m0 + m1
+    return p0.tolist(), m0.tolist(), c2.tolist(), c3.tolist()
+
+
+_PHI_INTERVALS: Final = 4096
+_PHI_S_TABLE: Final = 0.9 * G_MAX
+_PHI_C0, _PHI_C1, _PHI_C2, _PHI_C3 = _build_phi_table(_PHI_INTERVALS, _PHI_S_TABLE)
+
+
+def phi_of_ratio(
+    s: float,
+    _c0: list[float] = _PHI_C0,
+    _c1: list[float] = _PHI_C1,
+    _c2: list[float] = _PHI_C2,
+    _c3: list[float] = _PHI_C3,
+    _inv_h: float = _PHI_INTERVALS / _PHI_S_TABLE,
+) -> float:
+    """Eq. (5b) on the control path: the bending angle phi (rad) for s = r / L >= 0.
+
+    ``g_inverse_scalar`` (a degree-12 Chebyshev series and a Newton step) costs a few microseconds in
+    Python, and a radius that slews or a stick that moves changes s on every tick. Here phi(s) is a
+    piecewise-cubic Hermite interpolant through phi and dphi/ds = 1 / g'(phi) at 4097 points of
+    [0, 0.9 G_MAX], computed once at import with the vectorised solver ``g_inverse``; one call is one
+    cubic. Interpolation error h^4 / 384 times the largest fourth derivative of phi(s), h = 0.9 G_MAX /
+    4096: a few 1e-13 rad at most (tests/test_gait.py checks it against scipy root finding). In the
+    outer 10 % of the workspace, where the derivatives of phi(s) grow without bound towards the fold of
+    g at PHI_MAX, it calls ``g_inverse_scalar``; past the rim it saturates at PHI_MAX (never raises).
+    (The ``_c*`` defaults bind the table as fast locals; callers pass only ``s``.)
+    """
+    u = s * _inv_h
+    if not 0.0 <= u < _PHI_INTERVALS:
+        return g_inverse_scalar(s, saturate=True)
+    i = int(u)
+    t = u - i
+    return _c0[i] + t * (_c1[i] + t * (_c2[i] + t * _c3[i]))

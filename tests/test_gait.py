@@ -29,11 +29,13 @@ from common.gait import (
     GaitMode,
     GaitOutput,
     GaitState,
+    phi_of_ratio,
     rest_pressures,
     tip_circle,
     tip_circle_as_printed,
 )
 from common.kinematics.module import (
+    G_MAX,
     PHI_MAX,
     configuration_from_lengths,
     g,
@@ -58,10 +60,17 @@ Array = NDArray[np.float64]
 
 
 def phi_oracle(s: float) -> float:
-    """Eq. (5b) by scipy root finding: phi in [0, PHI_MAX] with (1 - cos phi) / phi = s."""
-    if s == 0.0:
-        return 0.0
-    return float(brentq(lambda p: (1.0 - math.cos(p)) / p - s, 1e-12, PHI_MAX, xtol=1e-15, rtol=1e-15))
+    """Eq. (5b) by scipy root finding: phi in [0, PHI_MAX] with (1 - cos phi) / phi = s.
+
+    Below s = 1e-6 the Taylor inversion phi = 2 s (1 + s^2 / 3) (from g(phi) = phi/2 - phi^3/24 + ...)
+    is exact to rounding and avoids root finding among subnormal numbers. Above it, brentq on
+    2 sin^2(phi/2) / phi (no cancellation) with the bracket [1.998 s, 4 s] (g(phi) < phi / 2, and
+    g(4 s) > s while s < 0.4) or [1.998 s, PHI_MAX], to a relative 1e-15.
+    """
+    if s < 1e-6:
+        return 2.0 * s * (1.0 + s * s / 3.0)
+    hi = 4.0 * s if s < 0.4 else PHI_MAX
+    return float(brentq(lambda p: 2.0 * math.sin(0.5 * p) ** 2 / p - s, 1.998 * s, hi, xtol=1e-300, rtol=1e-15))
 
 
 def settle(core: GaitCore, command: GaitCommand, seconds: float = 2.0, dt: float = 0.01,
@@ -612,3 +621,28 @@ def test_bad_initial_state_arguments() -> None:
         core.initial_state(orientation=12)
     with pytest.raises(ValueError, match="phase"):
         core.initial_state(phase=1.0)
+
+
+# ---------------------------------------------------------------------------------------------------
+# eq. (5b) on the control path
+
+
+@settings(max_examples=500)
+@given(st.one_of(st.just(0.0), st.floats(1e-300, 0.7246113537767085)))  # G_MAX; no subnormals
+def test_phi_of_ratio_matches_root_finding(s: float) -> None:
+    """The Hermite table (and its fallback near the rim) against scipy's brentq. Tolerance: 1e-12 rad on
+    the table; near the rim phi is only determined to ~sqrt(eps) by s (g is flat at the fold), so there
+    the check is on the residual g(phi) - s instead."""
+    phi = phi_of_ratio(s)
+    assert 0.0 <= phi <= PHI_MAX
+    if s < 0.99 * G_MAX:
+        assert phi == pytest.approx(phi_oracle(s), abs=1e-12)
+    else:
+        assert float(g(phi)) == pytest.approx(s, abs=1e-14)
+
+
+def test_phi_of_ratio_edges() -> None:
+    assert phi_of_ratio(0.0) == 0.0
+    assert phi_of_ratio(1e-30) == pytest.approx(2e-30, rel=1e-9)  # g(phi) = phi / 2 near 0
+    assert phi_of_ratio(G_MAX) == pytest.approx(PHI_MAX, abs=1e-6)
+    assert phi_of_ratio(10.0) == PHI_MAX  # past the rim: saturates, never raises on the control path
