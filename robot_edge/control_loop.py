@@ -9,7 +9,8 @@ callback, and nothing the network does can make the loop wait: each tick swaps t
 
 One tick (:meth:`ControlLoop.tick`, plain logic driven by the loop's clock, so tests run it tick by tick):
 
-1. liveliness events: a console whose token went away loses the lease (the robot stops);
+1. liveliness events: a console whose token went away loses the lease (the robot stops) and may not
+   take it again until its token is back;
 2. intents: e-stop from any console latches; ``take`` / ``release`` the lease; the holder's intent
    becomes the active command; other consoles' drive intents are counted ``not_holder``;
 3. lease expiry and watchdog (no valid intent from the holder within ``edge.watchdog``);
@@ -179,6 +180,8 @@ class ControlLoop:
         self.filter = PressureFilter(driver.p_min, driver.p_max, self.rest)
         self.lease = ControlLease(timeout=self.settings.lease_timeout)
         self.estop = EStopLatch()
+        self.gone: dict[str, float] = {}
+        """Consoles whose liveliness token went away (and has not come back): edge receive time of the loss."""
         self.errors = _Errors()
         self.pacer = Pacer(self.settings.period, spin_margin=self.settings.spin_margin,
                            window=self.settings.stats_window, clock=clock)
@@ -210,7 +213,13 @@ class ControlLoop:
         slots, events = self.inbox.take()
 
         for event in events:
-            if not event.alive and self.lease.release(event.console_id):
+            if event.alive:
+                self.gone.pop(event.console_id, None)
+                continue
+            self.gone[event.console_id] = event.received
+            while len(self.gone) > 256:
+                self.gone.pop(next(iter(self.gone)))
+            if self.lease.release(event.console_id):
                 self.notice = f"console {event.console_id} went away (liveliness lost): stopping"
                 self.active = None
                 self.active_received = None
@@ -287,7 +296,10 @@ class ControlLoop:
                 self.active = None
                 self.active_received = None
             return
-        if intent.control == "take" and self.lease.holder != cid and self.lease.take(cid, now):
+        # A console whose token went away may not take control again until its token is back: its last
+        # intents may still be in flight after the loss, and must not hand it the robot again.
+        if (intent.control == "take" and self.lease.holder != cid and cid not in self.gone
+                and self.lease.take(cid, now)):
             self.notice = f"console {cid} took control"
         if self.lease.holder != cid:
             if not slot.estop:

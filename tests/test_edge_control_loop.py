@@ -292,3 +292,17 @@ def test_fuzzed_payloads_never_crash_or_escape_the_safety_filter(batches: list[l
         previous = out.copy()
     counts = rig.inbox.counters.snapshot()
     assert rig.inbox.accepted + sum(v for k, v in counts.items() if k != "not_holder") == offered
+
+
+def test_a_gone_console_cannot_retake_control_with_intents_still_in_flight() -> None:
+    rig = Rig(watchdog=10.0, lease_timeout=20.0)
+    rig.drive(20, control="take", sigma_y=0.1)
+    rig.inbox.liveliness("op1", False, rig.t)
+    rig.send(control="take", sigma_y=0.1)  # delivered after the loss, processed in the same tick
+    rig.tick()
+    assert rig.loop.lease.holder is None
+    rig.drive(20, control="take", sigma_y=0.1)
+    assert rig.loop.lease.holder is None and rig.loop.watchdog_tripped
+    rig.inbox.liveliness("op1", True, rig.t)  # the console is back
+    rig.drive(2, control="take", sigma_y=0.1)
+    assert rig.loop.lease.holder == "op1"
