@@ -150,6 +150,8 @@ class ReplayCamera(Camera):
         capture_time = self._t0 + self._index / self.fps if self.realtime else time.monotonic()
         image = self._next_image()
         if image is None:
+            if self._ended:  # just reached the end: wait like any read at the end does
+                self._stopped.wait(timeout)
             return None
         sequence = self._index
         self._index += 1

@@ -135,7 +135,10 @@ class FakeCaptureFactory:
     def __init__(self, devices: dict[int | str, FakeDevice]) -> None:
         self.devices = devices
         self.calls: list[tuple[int | str, int]] = []
+        self.captures: list[FakeVideoCapture] = []
 
     def __call__(self, device: int | str, api: int = 0) -> FakeVideoCapture:
         self.calls.append((device, api))
-        return FakeVideoCapture(self.devices.get(device), api)
+        capture = FakeVideoCapture(self.devices.get(device), api)
+        self.captures.append(capture)
+        return capture
