@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import platform
 import random
 import statistics
@@ -170,7 +171,8 @@ def main(argv: list[str] | None = None) -> int:
     results["naive baseline (minimize_scalar)"] = percentiles(naive_samples)
 
     print(f"gait-core tick, {platform.python_implementation()} {platform.python_version()}, "
-          f"{platform.machine()}, numpy {np.__version__}")
+          f"{platform.machine()}, numpy {np.__version__}, {os.cpu_count()} CPUs, "
+          f"load average {os.getloadavg()[0]:.1f} (the machine is shared: figures vary with it)")
     print(f"{'case':<36} {'median us':>10} {'p90 us':>9} {'p99 us':>9}")
     for name, (median, p90, p99) in results.items():
         print(f"{name:<36} {median:>10.2f} {p90:>9.2f} {p99:>9.2f}")

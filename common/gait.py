@@ -302,6 +302,7 @@ class GaitCore:
             for limbs, twists, _, _ in self._orientations
         )
         self._rest = rest_pressures(config)
+        self._one_hot = tuple(tuple(1.0 if i == m else 0.0 for i in range(len(MODES))) for m in range(len(MODES)))
         # One-entry memo of the joystick map: the stick changes at the intent rate, not every tick.
         self._last_stick: tuple[float, float] = (math.nan, math.nan)
         self._last_decision = self._rest_decision
@@ -314,8 +315,7 @@ class GaitCore:
             raise ValueError(f"orientation = {orientation!r}: expected 0..{len(ORIENTATIONS) - 1}")
         if not (math.isfinite(phase) and 0.0 <= phase < 1.0):
             raise ValueError(f"phase = {phase!r}: expected a value in [0, 1)")
-        weights = tuple(1.0 if i == _REST else 0.0 for i in range(len(MODES)))
-        return GaitState(phase, GaitMode.REST, weights, (0.0, 0.0, 0.0), 0.0, orientation)
+        return GaitState(phase, GaitMode.REST, self._one_hot[_REST], (0.0, 0.0, 0.0), 0.0, orientation)
 
     def step(self, state: GaitState, command: GaitCommand, dt: float) -> tuple[GaitState, GaitOutput]:
         """Advance the gait by ``dt`` seconds under ``command``; return the new state and the output.
@@ -347,9 +347,12 @@ class GaitCore:
         # 3. radii slew at rho_rate
         max_step = self._rho_rate * dt
         r2, r3, r4 = state.radii
-        r2 = _slew(r2, decision.rho2, max_step)
-        r3 = _slew(r3, decision.rho3, max_step)
-        r4 = _slew(r4, decision.rho4, max_step)
+        if r2 != decision.rho2:
+            r2 = _slew(r2, decision.rho2, max_step)
+        if r3 != decision.rho3:
+            r3 = _slew(r3, decision.rho3, max_step)
+        if r4 != decision.rho4:
+            r4 = _slew(r4, decision.rho4, max_step)
 
         # 3. mode weights: the active one rises, the others shrink in proportion
         active = _MODE_INDEX[mode]
@@ -358,10 +361,12 @@ class GaitCore:
         if w_old < 1.0:
             w_new = min(1.0, w_old + dt * self._blend_rate) if dt > 0.0 else w_old
             if w_new >= 1.0:
-                weights = tuple(1.0 if i == active else 0.0 for i in range(len(MODES)))
+                weights = self._one_hot[active]
             else:
                 scale = (1.0 - w_new) / (1.0 - w_old)
-                weights = tuple(w_new if i == active else w * scale for i, w in enumerate(weights))
+                scaled = [w * scale for w in weights]
+                scaled[active] = w_new
+                weights = tuple(scaled)
 
         # 3. CoG shift (Sec. IV-D), signed towards the direction of travel
         if mode is GaitMode.FORWARD or mode is GaitMode.BACKWARD:
@@ -373,7 +378,9 @@ class GaitCore:
             cog_target = level if mode is GaitMode.FORWARD else -level
         else:
             cog_target = 0.0
-        cog = _slew(state.cog, cog_target, dt * self._blend_rate if dt > 0.0 else 0.0)
+        cog = state.cog
+        if cog != cog_target:
+            cog = _slew(cog, cog_target, dt * self._blend_rate if dt > 0.0 else 0.0)
 
         # 5. an orientation change takes effect once the robot is at rest (all limbs straight)
         if switching and weights[_REST] == 1.0 and r2 == 0.0 and r3 == 0.0 and r4 == 0.0 and cog == 0.0:

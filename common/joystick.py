@@ -160,18 +160,21 @@ def crawl_radii(sigma_x: float, sigma_y: float, config: JoystickConfig) -> tuple
     ``rho4 = v - sx`` for ``sx > D`` and ``v - D`` otherwise: continuous at ``sx = +-D``, equal in the
     dead zone, and ``rho3(sx) = rho4(-sx)`` (a left stick mirrors a right one).
     """
-    k, dz = config.step_sharpness, config.dead_zone
-    v = math.hypot(sigma_x, sigma_y)
+    return _crawl_radii(sigma_x, math.hypot(sigma_x, sigma_y), config.step_sharpness, config.dead_zone)
+
+
+def _crawl_radii(sx: float, v: float, k: float, dz: float) -> tuple[float, float]:
+    """:func:`crawl_radii` given ``v`` (eq. 10a), the step gain ``k`` and the dead zone ``dz``."""
     tanh = math.tanh
-    # f(a, b) inlined (this runs on every control tick); the arguments are those of eq. (10)
-    f_sx_v = 0.5 * (tanh(k * (sigma_x + v)) + 1.0)  # f(sx, v)
-    f_msx_v = 0.5 * (tanh(k * (v - sigma_x)) + 1.0)  # f(-sx, v)
-    f_msx_mdz = 0.5 * (tanh(k * (-sigma_x - dz)) + 1.0)  # f(-sx, -D): corrected (E4)
-    f_sx_mdz = 0.5 * (tanh(k * (sigma_x - dz)) + 1.0)  # f(sx, -D)
-    f_sx_dz = 0.5 * (tanh(k * (sigma_x + dz)) + 1.0)  # f(sx, D)
-    f_msx_dz = 0.5 * (tanh(k * (dz - sigma_x)) + 1.0)  # f(-sx, D)
-    rho3 = f_sx_v * (sigma_x + v) * f_msx_mdz + (v - dz) * f_sx_dz
-    rho4 = f_msx_v * (v - sigma_x) * f_sx_mdz + (v - dz) * f_msx_dz
+    # f(a, b) = (tanh(k (a + b)) + 1) / 2 inlined (this runs on every control tick)
+    f_sx_v = 0.5 * (tanh(k * (sx + v)) + 1.0)  # f(sx, v)
+    f_msx_v = 0.5 * (tanh(k * (v - sx)) + 1.0)  # f(-sx, v)
+    f_msx_mdz = 0.5 * (tanh(k * (-sx - dz)) + 1.0)  # f(-sx, -D): corrected (E4)
+    f_sx_mdz = 0.5 * (tanh(k * (sx - dz)) + 1.0)  # f(sx, -D)
+    f_sx_dz = 0.5 * (tanh(k * (sx + dz)) + 1.0)  # f(sx, D)
+    f_msx_dz = 0.5 * (tanh(k * (dz - sx)) + 1.0)  # f(-sx, D)
+    rho3 = f_sx_v * (sx + v) * f_msx_mdz + (v - dz) * f_sx_dz
+    rho4 = f_msx_v * (v - sx) * f_sx_mdz + (v - dz) * f_msx_dz
     return rho3, rho4
 
 
@@ -216,16 +219,21 @@ def decide(sigma_x: float, sigma_y: float, config: JoystickConfig, rho_max: floa
     The regions (see the module docstring) are closed on the slower side: ``v = D`` rests, and
     ``|sigma_y| = D`` turns in place.
     """
-    sx = clamp_stick(sigma_x, config)
-    sy = clamp_stick(sigma_y, config)
+    limit = config.sigma_max
+    # in range (the common case) or else clamped; NaN fails both comparisons and clamp_stick raises
+    sx = sigma_x if -limit <= sigma_x <= limit else clamp_stick(sigma_x, config)
+    sy = sigma_y if -limit <= sigma_y <= limit else clamp_stick(sigma_y, config)
     dz = config.dead_zone
     v = math.hypot(sx, sy)
     if v <= dz:
-        return StickDecision(GaitMode.REST, 0.0, 0.0, 0.0)
-    if abs(sy) <= dz:
+        return _REST_DECISION
+    if -dz <= sy <= dz:
         rho = v if v < rho_max else rho_max  # eq. (10a)
         return StickDecision(GaitMode.TURN_LEFT if sx < 0.0 else GaitMode.TURN_RIGHT, rho, rho, rho)
-    rho3, rho4 = crawl_radii(sx, sy, config)
-    rho3 = min(max(rho3, 0.0), rho_max)
-    rho4 = min(max(rho4, 0.0), rho_max)
+    rho3, rho4 = _crawl_radii(sx, v, config.step_sharpness, dz)
+    rho3 = 0.0 if rho3 < 0.0 else (rho_max if rho3 > rho_max else rho3)
+    rho4 = 0.0 if rho4 < 0.0 else (rho_max if rho4 > rho_max else rho4)
     return StickDecision(GaitMode.FORWARD if sy > 0.0 else GaitMode.BACKWARD, 0.0, rho3, rho4)
+
+
+_REST_DECISION: Final = StickDecision(GaitMode.REST, 0.0, 0.0, 0.0)
