@@ -25,7 +25,6 @@ import os
 import signal
 import sys
 import threading
-import time
 from collections.abc import Callable
 from types import FrameType
 from typing import Any
@@ -297,9 +296,8 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _exit_guard() -> None:
-    """Last resort: exit even if a driver or Zenoh hangs after the stop request."""
-    time.sleep(EXIT_GUARD)
+def _exit_now() -> None:
+    """Last resort: exit even if a driver or Zenoh hangs after the stop request (rest is already written)."""
     log.critical("shutdown took longer than %.0f s; exiting", EXIT_GUARD)
     os._exit(3)
 
@@ -338,8 +336,13 @@ def main(argv: list[str]) -> int:
         print(f"tetra edge: {type(exc).__name__}: {exc}", file=sys.stderr)
         status = 1
     finally:
-        threading.Thread(target=_exit_guard, name="tetra-exit-guard", daemon=True).start()
-        service.stop()
+        guard = threading.Timer(EXIT_GUARD, _exit_now)
+        guard.daemon = True
+        guard.start()
+        try:
+            service.stop()
+        finally:
+            guard.cancel()
         for signum, handler in previous.items():
             signal.signal(signum, handler)
     if service.loop is not None and service.loop.errors.items and status == 0:

@@ -1,0 +1,141 @@
+"""`tetra edge` as a process: config check, start-up rest, SIGTERM/SIGINT while driving, fatal start-up error."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from common import keys
+from common.protocol import Intent, encode_intent
+from robot_edge.service import main
+
+ROOT = Path(__file__).resolve().parents[1]
+REST = [0.5] * 12
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+def write_config(tmp_path: Path, port: int, robot_id: str = "svc1") -> Path:
+    path = tmp_path / "robot.toml"
+    path.write_text(
+        f'robot_id = "{robot_id}"\n'
+        "[edge]\nwatchdog = 0.2\nlease_timeout = 0.5\n"
+        f'[zenoh]\nlisten = ["tcp/127.0.0.1:{port}"]\nmulticast_scouting = false\ngossip_scouting = false\n'
+        '[regulator]\ndriver = "dry-run"\npath = "commands.csv"\nflush_every = 1\n'
+    )
+    return path
+
+
+def rows(path: Path) -> list[list[float]]:
+    if not path.exists():
+        return []
+    with path.open() as fh:
+        lines = [r for r in csv.reader(fh) if r and r[0] != "time"]
+    out = []
+    for r in lines:
+        try:
+            out.append([float(v) for v in r[1:]])
+        except ValueError:  # a row being written right now
+            continue
+    return [r for r in out if len(r) == 12]
+
+
+def wait_for(condition: object, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():  # type: ignore[operator]
+            return
+        time.sleep(0.02)
+    raise AssertionError("timed out")
+
+
+def test_check_validates_and_reports(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    good = write_config(tmp_path, 7447)
+    assert main(["--config", str(good), "--check"]) == 0
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[edge]\nwatchdog = 99.0\n")
+    assert main(["--config", str(bad)]) == 2
+    assert "edge.watchdog = 99.0: allowed range is [0.01, 10.0]" in capsys.readouterr().err
+
+
+def test_fatal_start_up_error_leaves_rest_pressures(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        config = write_config(tmp_path, taken.getsockname()[1])  # Zenoh cannot listen there
+        status = main(["--config", str(config), "--log-level", "ERROR"])
+    assert status == 1
+    written = rows(tmp_path / "commands.csv")
+    assert written and written[-1] == REST  # rest was written before Zenoh was even tried
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_signal_while_driving_writes_rest_and_exits_cleanly(tmp_path: Path, signum: int) -> None:
+    port = free_port()
+    config = write_config(tmp_path, port)
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "tetra", "edge", "--config", str(config), "--log-level", "WARNING"],
+                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    csv_path = tmp_path / "commands.csv"
+    robot_gone = threading.Event()
+    try:
+        wait_for(lambda: len(rows(csv_path)) > 0 or proc.poll() is not None)
+        assert proc.poll() is None, proc.stdout.read() if proc.stdout else ""
+        assert rows(csv_path)[0] == REST  # start-up: rest first
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"peer"')
+        conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("scouting/gossip/enabled", "false")
+        with zenoh.open(conf) as session:
+            session.liveliness().declare_subscriber(
+                keys.robot_liveliness("svc1"),
+                lambda s: robot_gone.set() if s.kind == zenoh.SampleKind.DELETE else None, history=True)
+            token = session.liveliness().declare_token(keys.console_liveliness("svc1", "op1"))
+            pub = session.declare_publisher(keys.intent("svc1"))
+            seq = 0
+
+            def driving() -> bool:
+                nonlocal seq
+                pub.put(encode_intent(Intent(seq=seq, sent=time.monotonic(), console_id="op1", epoch=1,
+                                             sigma_y=0.12, control="take")))
+                seq += 1
+                written = rows(csv_path)
+                return bool(written) and max(written[-1]) > 1.0  # the limbs are really pressurised
+
+            wait_for(driving)
+            proc.send_signal(signum)
+            # Keep driving while it shuts down: the edge must still end at rest.
+            deadline = time.monotonic() + 30
+            while proc.poll() is None and time.monotonic() < deadline:
+                driving()
+                time.sleep(0.02)
+            assert proc.wait(timeout=30) == 0
+            wait_for(robot_gone.is_set, timeout=30)  # its Zenoh session was closed (token gone)
+            token.undeclare()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    final = rows(csv_path)
+    assert final[-1] == REST
+    assert max(max(r) for r in final) > 1.0
+    assert np.all(np.isfinite(np.array(final)))
