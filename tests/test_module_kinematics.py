@@ -460,8 +460,11 @@ def test_pma_lengths_scalar_equals_the_vectorised_eq1(theta: float, phi: float) 
 def test_fk_then_ik_round_trip(theta: float, phi: float) -> None:
     tip = centre_line_point(theta, phi, 1.0, L)
     back_theta, back_phi = tip_inverse(tip[0], tip[1], L)
-    # phi to 1e-12 rad (the rounding of the tip's x, y adds eps L / (L g'(phi)) ~ 1e-12 at g' = 3e-4)
-    assert float(back_phi) == pytest.approx(phi, abs=1e-12)
+    # phi to 1e-12 rad up to 3e-3 rad before the fold. Closer, the rounding of the tip's x and y (a few
+    # eps of L) is amplified by 1 / g'(phi) like any rounding of s: allow the conditioning limit there.
+    s = math.hypot(tip[0], tip[1]) / L
+    tolerance = 1e-12 if phi <= PHI_MAX - 3e-3 else 16 * EPS * s / float(g_prime(phi))
+    assert float(back_phi) == pytest.approx(phi, abs=tolerance)
     if phi > 1e-9:  # theta of a straight module is undefined (reported as 0 on the axis)
         assert abs(float(_wrap(back_theta - theta))) <= 4 * EPS / phi + 1e-15
 
