@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 
 import pytest
 
@@ -138,4 +137,3 @@ def test_tick_count_is_exact_for_round_products() -> None:
     for duration, rate, ticks in ((4.0, 50.0, 200), (0.3, 10.0, 3), (1.0, 3.0, 3), (0.05, 7.0, 0)):
         request = parse_request(["--duration", str(duration), "--rate", str(rate)])
         assert sum(1 for _ in rows(request)) == ticks + 1
-    assert math.isclose(0.3 * 10.0, 3.0)
