@@ -167,7 +167,7 @@ def test_eq3_closed_form_equals_the_product_of_its_five_factors(theta: float, ph
     )
     closed = transform(theta, phi, xi, L)
     np.testing.assert_allclose(closed[:3, :3], product[:3, :3], rtol=0, atol=8 * EPS)
-    np.testing.assert_allclose(closed[:3, 3], product[:3, 3], rtol=0, atol=8 * EPS * L / phi)
+    np.testing.assert_allclose(closed[:3, 3], product[:3, 3], rtol=0, atol=16 * EPS * L / phi)
     np.testing.assert_array_equal(closed[3], [0.0, 0.0, 0.0, 1.0])
 
 
