@@ -1,0 +1,105 @@
+"""Gaits emerge from the physics: stick commands through the gait core, pressures into the MuJoCo model.
+
+Each claim is checked at a few points spread over the ranges the issue names (gait period 1.5-3 s,
+friction and limb stiffness +-25 %); bench/sim_locomotion.py runs the full grid and docs/benchmarks.md has
+its table. Where the physics disagrees with the paper's kinematic reasoning the test says so as a strict
+xfail carrying the measured numbers (see docs/simulation.md), rather than being tuned until it agrees.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from common.config import GaitConfig, RobotConfig
+from common.gait import GaitCommand, GaitCore
+from robot_edge.sim.config import SimConfig
+from robot_edge.sim.locomotion import Trial, run_gait
+from robot_edge.sim.simulation import Simulation
+
+pytestmark = [pytest.mark.sim, pytest.mark.slow]
+
+# (period s, friction scale, stiffness scale): corners and centre of the ranges, not one tuned point.
+SPREAD = [(1.5, 0.75, 1.25), (2.0, 1.0, 1.0), (3.0, 1.25, 0.75)]
+SPEED_BAND = (5e-3, 50e-3)  # m/s: pneumatic soft crawlers in the literature (issue 5)
+
+
+def _trial(period: float, friction: float, stiffness: float, command: GaitCommand, seconds: float = 20.0) -> Trial:
+    base = SimConfig()
+    sim_cfg = dataclasses.replace(base, ground_friction=base.ground_friction * friction,
+                                  tip_friction=base.tip_friction * friction, limb_stiffness=stiffness)
+    robot = RobotConfig(gait=GaitConfig(period=period))
+    return run_gait(Simulation(robot, sim_cfg, threaded=False), command, seconds)
+
+
+@pytest.mark.parametrize(("period", "friction", "stiffness"), SPREAD)
+def test_forward_stick_crawls_forward_with_little_heading_change(period: float, friction: float,
+                                                                 stiffness: float) -> None:
+    t = _trial(period, friction, stiffness, GaitCommand(sigma_y=0.12))
+    assert SPEED_BAND[0] <= t.forward_speed <= SPEED_BAND[1], t.summary()
+    assert abs(t.heading_change) < math.radians(25.0), t.summary()
+    assert abs(t.lateral) < 0.5 * t.forward, t.summary()
+    assert t.tipping_events == 0 and t.final_upright > 0.9
+
+
+@pytest.mark.parametrize(("period", "friction", "stiffness"), SPREAD)
+def test_backward_stick_crawls_backward(period: float, friction: float, stiffness: float) -> None:
+    t = _trial(period, friction, stiffness, GaitCommand(sigma_y=-0.12))
+    assert SPEED_BAND[0] <= -t.forward_speed <= SPEED_BAND[1], t.summary()
+    assert abs(t.heading_change) < math.radians(25.0), t.summary()
+    assert abs(t.lateral) < 0.5 * abs(t.forward), t.summary()
+
+
+@pytest.mark.parametrize(("period", "friction", "stiffness"), [SPREAD[0], SPREAD[2]])
+@pytest.mark.parametrize("sense", [1, -1])
+def test_in_place_turning_turns_with_little_translation(period: float, friction: float, stiffness: float,
+                                                        sense: int) -> None:
+    t = _trial(period, friction, stiffness, GaitCommand(sigma_x=0.12 * sense), seconds=10.0)
+    # stick right (+x) -> clockwise (negative heading change), left -> anti-clockwise
+    assert -sense * t.heading_change > math.radians(30.0), t.summary()
+    assert math.hypot(t.forward, t.lateral) < 0.02, t.summary()
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "physics disagrees with Sec. IV-B: rho3 > rho4 (stick right) turns the simulated robot anti-clockwise "
+    "(+26..+31 deg in 20 s over the spread), rho4 > rho3 clockwise (-48..-52 deg); see docs/simulation.md"))
+@pytest.mark.parametrize("sense", [1, -1])
+def test_turning_while_moving_turns_the_way_the_stick_points(sense: int) -> None:
+    t = _trial(2.0, 1.0, 1.0, GaitCommand(sigma_x=0.06 * sense, sigma_y=0.10), seconds=10.0)
+    assert t.forward > 0.0
+    assert -sense * t.heading_change > math.radians(10.0), t.summary()
+
+
+def test_cog_shift_moves_the_centre_of_mass_forward_during_a_fast_crawl() -> None:
+    # The mechanism of Sec. IV-D, measured on the physics: Limb1 bends forward and the CoM follows.
+    def mean_com_x(policy: str) -> float:
+        robot = RobotConfig(gait=GaitConfig(period=1.5))
+        sim = Simulation(robot, threaded=False)
+        core = GaitCore(robot)
+        state = core.initial_state()
+        command = GaitCommand(sigma_y=0.12, cog_shift=policy)
+        xs = []
+        for tick in range(250):
+            state, out = core.step(state, command, 0.02)
+            sim.set_pressures(out.pressures)
+            sim.step(20)
+            if tick >= 100:
+                pose = sim.pose()
+                xs.append(float((pose.rotation.T @ (sim.centre_of_mass() - pose.position))[0]))
+        return float(np.mean(xs))
+
+    assert mean_com_x("on") - mean_com_x("off") > 3e-3
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "not reproduced: with and without the CoG shift a fast crawl (1.5 s period) has the same 22.5 deg peak "
+    "tilt, no tipping events, and a 1.6 mm smaller static margin with the shift; see docs/simulation.md"))
+def test_fast_crawl_is_more_stable_with_the_cog_shift() -> None:
+    off = _trial(1.5, 1.0, 1.0, GaitCommand(sigma_y=0.12, cog_shift="off"), seconds=10.0)
+    on = _trial(1.5, 1.0, 1.0, GaitCommand(sigma_y=0.12, cog_shift="on"), seconds=10.0)
+    assert on.tipping_events < off.tipping_events or on.max_tilt < off.max_tilt - math.radians(2.0)
