@@ -12,8 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from common.config import BodyConfig, RobotConfig
-from common.kinematics.module import PHI_MAX, tip_inverse
-from common.kinematics.robot import limb_rotations, limb_transforms, rot_x, rot_y, rot_z
+from common.kinematics.module import PHI_MAX, configuration_from_lengths, lengths_from_pressures, tip_inverse
+from common.kinematics.robot import limb_rotations, limb_transforms, rot_x, rot_y, rot_z, tip_positions
 from common.remap import (
     ORIENTATIONS,
     TETRAHEDRAL_ANGLE,
@@ -297,3 +297,48 @@ def test_orientations_need_a_regular_tetrahedron() -> None:
         build_orientations(1.91)
     rebuilt = build_orientations(TETRAHEDRAL_ANGLE)
     assert [o.roles for o in rebuilt] == [o.roles for o in ORIENTATIONS]
+
+
+# --------------------------------------------------------------------------------------------------
+# end to end: stick -> gait core -> pressures -> limb shapes in the world
+
+
+def _decoded_configuration(config: RobotConfig, pressures: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Per physical limb (theta, phi) read back from 12 pressures (inverse pressure map, then eq. 2)."""
+    lengths = lengths_from_pressures(np.array(pressures).reshape(4, 3), config.pressure.gain, config.pressure.offset)
+    theta, phi = configuration_from_lengths(lengths, config.module.radius)
+    return np.asarray(theta), np.asarray(phi)
+
+
+@pytest.mark.parametrize(("sigma_x", "sigma_y"), [(0.0, 0.03), (0.02, 0.025), (0.03, 0.0), (-0.01, -0.03)])
+def test_the_same_stick_drives_a_toppled_robot_the_same_way_relative_to_its_pose(
+    sigma_x: float, sigma_y: float
+) -> None:
+    """Sec. V-E, end to end: the gait core runs the same stick input once as built (orientation 0) and once
+    for every other orientation; the 12 pressures are decoded back into limb shapes (inverse pressure map,
+    eq. 2) and posed, the toppled robot with body rotation R_Z(yaw) g^T. Over a gait cycle every limb tip
+    is where the upright robot (turned by the same yaw) puts the tip of the limb whose role it plays, so the
+    crawl goes the same way relative to the new pose. Small sticks keep every PMA inside 0..3 bar (a
+    clipped PMA bends less than asked, for both robots alike, but eq. 2 could not read its shape back)."""
+    from common.gait import GaitCommand, GaitCore
+
+    config = RobotConfig()
+    core = GaitCore(config)
+    yaw = 0.7
+    dt = 0.04
+    upright_state = core.initial_state(0)
+    states = {o.index: core.initial_state(o.index) for o in ORIENTATIONS[1:]}
+    for _ in range(int(config.gait.period / dt)):
+        upright_state, upright = core.step(upright_state, GaitCommand(sigma_x, sigma_y, orientation=0), dt)
+        assert not any(upright.saturated)
+        theta_u, phi_u = _decoded_configuration(config, upright.pressures)
+        tips_upright = tip_positions(config, theta_u, phi_u) @ rot_z(yaw).T
+        for orientation in ORIENTATIONS[1:]:
+            command = GaitCommand(sigma_x, sigma_y, orientation=orientation.index)
+            state, out = core.step(states[orientation.index], command, dt)
+            states[orientation.index] = state
+            assert out.roles == orientation.roles
+            theta_p, phi_p = _decoded_configuration(config, out.pressures)
+            tips = tip_positions(config, theta_p, phi_p) @ (rot_z(yaw) @ orientation.rotation.T).T
+            np.testing.assert_allclose(tips[np.array(orientation.roles) - 1], tips_upright, rtol=0, atol=1e-12)
+    assert np.max(phi_u) > 0.05  # the gait really moved the limbs
