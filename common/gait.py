@@ -96,6 +96,10 @@ MODES: Final = tuple(GaitMode)
 """Every mode, in the order of ``GaitState.weights``."""
 _MODE_INDEX: Final = {mode: i for i, mode in enumerate(MODES)}
 _REST: Final = _MODE_INDEX[GaitMode.REST]
+# Enum members as module constants: ``GaitMode.FORWARD`` is a class-attribute lookup through the enum
+# machinery (~0.2-0.4 us each in CPython 3.11), a cost the control tick pays several times otherwise.
+_FORWARD: Final = GaitMode.FORWARD
+_BACKWARD: Final = GaitMode.BACKWARD
 
 _TWO_PI: Final = 2.0 * math.pi
 _HALF_SQRT3: Final = 0.5 * math.sqrt(3.0)
@@ -369,13 +373,13 @@ class GaitCore:
                 weights = tuple(scaled)
 
         # 3. CoG shift (Sec. IV-D), signed towards the direction of travel
-        if mode is GaitMode.FORWARD or mode is GaitMode.BACKWARD:
+        if mode is _FORWARD or mode is _BACKWARD:
             if command.cog_shift == "auto":
                 level = (max(r3, r4) - self._cog_threshold) / self._cog_ramp
                 level = 0.0 if level < 0.0 else (1.0 if level > 1.0 else level)
             else:
                 level = 1.0 if command.cog_shift == "on" else 0.0
-            cog_target = level if mode is GaitMode.FORWARD else -level
+            cog_target = level if mode is _FORWARD else -level
         else:
             cog_target = 0.0
         cog = state.cog
@@ -439,19 +443,20 @@ class GaitCore:
         saturated = [False] * 12
         thetas = [0.0] * 4
         phis = [0.0] * 4
+        inv_length, solver, cache = self._inv_length, self._phi_solver, self._phi_cache if self._use_cache else None
         for j, r, cos_t, sin_t, theta in bent:
             # 6. eq. (5b), memoised per limb: in a steady gait the radius does not change between ticks
-            s = r * self._inv_length
-            if self._use_cache:
-                memo = self._phi_cache[j]
+            s = r * inv_length
+            if cache is None:
+                phi = solver(s)
+            else:
+                memo = cache[j]
                 if memo[0] == s:
                     phi = memo[1]
                 else:
-                    phi = self._phi_solver(s)
+                    phi = solver(s)
                     memo[0] = s
                     memo[1] = phi
-            else:
-                phi = self._phi_solver(s)
             thetas[j] = math.remainder(theta, _TWO_PI)
             phis[j] = phi
             # eq. (1): l_i = -r phi cos(2 pi (i-1)/3 - theta), expanded in cos(theta), sin(theta);

@@ -229,11 +229,17 @@ def decide(sigma_x: float, sigma_y: float, config: JoystickConfig, rho_max: floa
         return _REST_DECISION
     if -dz <= sy <= dz:
         rho = v if v < rho_max else rho_max  # eq. (10a)
-        return StickDecision(GaitMode.TURN_LEFT if sx < 0.0 else GaitMode.TURN_RIGHT, rho, rho, rho)
+        return StickDecision(_TURN_LEFT if sx < 0.0 else _TURN_RIGHT, rho, rho, rho)
     rho3, rho4 = _crawl_radii(sx, v, config.step_sharpness, dz)
     rho3 = 0.0 if rho3 < 0.0 else (rho_max if rho3 > rho_max else rho3)
     rho4 = 0.0 if rho4 < 0.0 else (rho_max if rho4 > rho_max else rho4)
-    return StickDecision(GaitMode.FORWARD if sy > 0.0 else GaitMode.BACKWARD, 0.0, rho3, rho4)
+    return StickDecision(_FORWARD if sy > 0.0 else _BACKWARD, 0.0, rho3, rho4)
 
 
+# Enum members as module constants: ``GaitMode.FORWARD`` is a class-attribute lookup through the enum
+# machinery (~0.2-0.4 us each in CPython 3.11), too slow for every control tick.
+_FORWARD: Final = GaitMode.FORWARD
+_BACKWARD: Final = GaitMode.BACKWARD
+_TURN_LEFT: Final = GaitMode.TURN_LEFT
+_TURN_RIGHT: Final = GaitMode.TURN_RIGHT
 _REST_DECISION: Final = StickDecision(GaitMode.REST, 0.0, 0.0, 0.0)
