@@ -337,6 +337,9 @@ def test_static_stability_input_checks() -> None:
         static_stability(CONFIG, np.zeros(4), np.array([np.nan, 0, 0, 0]))
     with pytest.raises(ValueError, match="tolerance"):
         static_stability(CONFIG, np.zeros(4), np.zeros(4), tolerance=-1.0)
+    for bad_pose in [(0.0,) * 5, (0.0, 0.0, np.nan, 0.0, 0.0, 0.0)]:
+        with pytest.raises(ValueError, match="q_b"):
+            static_stability(CONFIG, np.zeros(4), np.zeros(4), bad_pose)
 
 
 def test_ground_height_and_tolerance_select_the_contacts() -> None:

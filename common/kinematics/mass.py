@@ -250,6 +250,9 @@ def static_stability(
         raise ValueError(f"static_stability takes one configuration (4 limbs), got shape {t.shape}")
     if not (np.all(np.isfinite(t)) and np.all(np.isfinite(p))):
         raise ValueError("static_stability: theta and phi must be finite")
+    pose = np.asarray(q_b, dtype=np.float64)
+    if pose.shape != (6,) or not np.all(np.isfinite(pose)):
+        raise ValueError(f"q_b = {q_b!r}: expected 6 finite numbers (alpha, beta, gamma in rad; x, y, z in m)")
     if not (isinstance(tolerance, int | float) and math.isfinite(tolerance) and tolerance >= 0.0):
         raise ValueError(f"tolerance = {tolerance!r}: expected a finite length >= 0 m")
     lowest = lowest_points(config, q_b, t, p)

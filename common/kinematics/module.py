@@ -33,9 +33,6 @@ On [0, PHI_MAX] g is strictly increasing, so eq. (5b) has exactly one solution t
 G_MAX: Final = 0.7246113537767085
 """g(PHI_MAX): the farthest a tip gets from the module axis, as a fraction of L."""
 
-_PMA_ANGLES: Final = np.array([0.0, 2.0 * np.pi / 3.0, 4.0 * np.pi / 3.0])
-"""rad. Angular position 2 pi (i - 1) / 3 of PMA i about the module's +Z (eq. 1)."""
-
 _SQRT3: Final = math.sqrt(3.0)
 
 
