@@ -22,9 +22,9 @@ holds unchanged on the downsampled map.
 The payload codecs (measured in bench/bench_codec.py, table in docs/benchmarks.md):
 
 - RAW: codes as uint16, uncompressed (reference; 153.6 kB at 320x240).
-- ZSTD: codes as uint16, zstd.
+- ZSTD: codes as uint16, zstd. The edge's default (with scale 4; see robot_edge/vision/config.py).
 - PLANES_ZSTD: codes as uint16 split into a low-byte plane and a high-byte plane (the high plane of
-  small codes is nearly constant), zstd. The default (bench/bench_codec.py).
+  small codes is nearly constant), zstd.
 - DELTA_ZSTD: per-row horizontal differences of the codes (mod 2^16), zigzag-mapped so small steps of
   either sign are small numbers, byte planes, zstd.
 - RVL_ZSTD: RVL-style (Wilson 2017): alternating run lengths of invalid/valid pixels, then the zigzag
@@ -153,8 +153,11 @@ class Nearest:
     y: float
 
 
-def disparity_codes(disparity: NDArray[np.int16], min_disparity: int, num_disparities: int) -> NDArray[np.uint16]:
-    """Codes (see the module docstring) of an OpenCV fixed-point disparity map (CV_16S, 16 per px).
+def disparity_codes(
+    disparity: NDArray[np.int16], min_disparity: int, num_disparities: int, scale: int = 16
+) -> NDArray[np.uint16]:
+    """Codes (see the module docstring) of an OpenCV fixed-point disparity map (CV_16S, 16 per px) at
+    ``scale`` codes per px (the disparity rounded down to a multiple of 1/scale px).
 
     Values below ``16 * min_disparity`` (OpenCV marks invalid pixels with ``16 * (min_disparity - 1)``) and
     at or above ``16 * (min_disparity + num_disparities)`` become code 0.
@@ -162,11 +165,21 @@ def disparity_codes(disparity: NDArray[np.int16], min_disparity: int, num_dispar
     raw = np.asarray(disparity)
     if raw.dtype != np.int16:
         raise MapCodecError(f"disparity must be int16 (OpenCV fixed point), got {raw.dtype}")
+    if scale not in SCALES:
+        raise MapCodecError(f"scale = {scale!r}: expected one of {SCALES}")
     lo = 16 * int(min_disparity)
     hi = 16 * (int(min_disparity) + int(num_disparities))
-    shifted = raw.astype(np.int32) - (lo - 1)
-    shifted[(raw < lo) | (raw >= hi)] = 0
-    return shifted.astype(np.uint16)
+    shift = (16 // scale).bit_length() - 1
+    valid = (raw >= lo) & (raw < hi)
+    # offset from the smallest valid value, in int16 when that cannot overflow (the usual min_disparity 0).
+    # Multiplying by the mask rather than np.where/boolean indexing: several times faster on these sizes.
+    if lo == 0:
+        steps = (raw >> shift) + np.int16(1)
+        codes: NDArray[np.uint16] = np.multiply(steps, valid, dtype=np.int16).view(np.uint16)
+        return codes
+    steps32 = ((raw.astype(np.int32) - lo) >> shift) + 1
+    codes = np.multiply(steps32, valid, dtype=np.int32).astype(np.uint16)
+    return codes
 
 
 def encode_map(
@@ -179,7 +192,7 @@ def encode_map(
     min_disparity: int,
     num_disparities: int,
     nearest: Nearest | None = None,
-    codec: Codec = Codec.PLANES_ZSTD,
+    codec: Codec = Codec.ZSTD,
     scale: int = 16,
     downsample: int = 1,
     flags: int = 0,
@@ -202,16 +215,9 @@ def encode_map(
     _check_int("num_disparities", num_disparities, 1, 4095)
     _check_int("sequence", sequence, 0, 2**64 - 1)
     _check_int("flags", flags, 0, _KNOWN_FLAGS)
-    if scale not in SCALES:
-        raise MapCodecError(f"scale = {scale!r}: expected one of {SCALES}")
     if codec is Codec.U8_ZSTD and num_disparities * scale > 254:
         raise MapCodecError(f"U8_ZSTD carries at most 254 codes, num_disparities x scale = {num_disparities * scale}")
-    codes = disparity_codes(raw, min_disparity, num_disparities)
-    if scale != 16:
-        # code k at 1/16 px -> 1 + floor((k - 1) / (16 / scale)): the disparity rounded down; 0 stays 0
-        shift = (16 // scale).bit_length() - 1
-        codes = np.where(codes > 0, ((codes - np.uint16(1)) >> np.uint16(shift)) + np.uint16(1), np.uint16(0))
-        codes = codes.astype(np.uint16, copy=False)
+    codes = disparity_codes(raw, min_disparity, num_disparities, scale)
     if downsample > 1:
         codes = _max_pool(codes, downsample)
     height, width = codes.shape

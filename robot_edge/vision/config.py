@@ -63,11 +63,14 @@ class VisionConfig:
     nearest_min_pixels: int = 150
     """px. The nearest obstacle is the nearest distance at or within which at least this many window pixels
     lie, so that a few wrong matches never raise a false alarm (150 px is a 12x12 blob)."""
-    codec: str = "planes_zstd"
-    """Map codec, a :class:`common.mapcodec.Codec` name in lower case (chosen by bench/bench_codec.py)."""
-    map_scale: int = 16
-    """Disparity resolution of the published map, codes per px (16, 8, 4, 2, 1): 16 is OpenCV's full 1/16 px;
-    4 (quarter pixel) about halves the map on a thin link (docs/benchmarks.md)."""
+    codec: str = "zstd"
+    """Map codec, a :class:`common.mapcodec.Codec` name in lower case. zstd at quarter-pixel scale is the
+    smallest that encodes and decodes well under 1 ms on the robot PC (bench/bench_codec.py, docs/benchmarks.md);
+    "rvl_zstd" is the smallest at the exact 1/16 px scale."""
+    map_scale: int = 4
+    """Disparity resolution of the published map, codes per px (16, 8, 4, 2, 1). 16 carries OpenCV's 1/16 px
+    exactly; 4 (quarter pixel, finer than block matching's real precision) makes maps about 3x smaller
+    (about 6 kB instead of 18 kB at 320x240), which the <= 16 kB per map budget needs."""
     downsample: int = 1
     """Map downsampling factor for thin links (1: full resolution; each k x k block keeps its nearest value)."""
     zstd_level: int = 1

@@ -62,14 +62,16 @@ def nearest_obstacle(
     rows, cols = window.slices(*disparity.shape)
     patch = disparity[rows, cols]
     lo = max(1, DISPARITY_SCALE * min_disparity)  # d <= 0 is infinitely far: no obstacle
-    mask = patch >= lo
-    values = patch[mask]
-    n = values.size
-    if n < min_pixels:
+    # A histogram of the window's disparities (OpenCV's are small non-negative integers in 1/16 px) finds the
+    # min_pixels-th largest in one pass, without sorting or boolean indexing.
+    values = np.clip(patch, 0, None).ravel()
+    counts = np.bincount(values)
+    counts[:lo] = 0
+    from_top = np.cumsum(counts[::-1])
+    if from_top.size == 0 or from_top[-1] < min_pixels:
         return None
-    kth = int(np.partition(values, n - min_pixels)[n - min_pixels])
-    near = patch >= kth
-    ys, xs = np.nonzero(near)
+    kth = int(counts.size - 1 - np.searchsorted(from_top, min_pixels))
+    ys, xs = np.nonzero(patch >= kth)
     distance = focal_px * baseline_m * DISPARITY_SCALE / kth
     return Nearest(
         distance_m=float(distance),

@@ -1,0 +1,191 @@
+"""The vision pipeline over a sustained real-time replay: per-stage times, fps, CPU, bytes, end-to-end latency.
+
+The replay camera driver delivers merged 640x240 frames (320x240 per eye) at 60 fps in real time
+(``realtime``: frames a slow pipeline misses are dropped, as a live camera's would be), looping over a folder
+of synthetic textured scenes with moving obstacles (``preload``: decoded once, then served from memory, as a
+USB camera's driver thread hands over decoded frames; the first pass's PNG decoding counts as grab). The
+VisionWorker runs its own thread and publishes every map on Zenoh (a publisher with CongestionControl.DROP)
+from one session; a second session in this process, connected to the first over tcp/127.0.0.1 (multicast
+scouting off), subscribes, and a consumer thread decodes each map as the console would. Latency is capture
+time -> decoded on the console side (one clock: same process).
+
+Figures: per-stage medians and p95 (grab = time spent waiting in camera.read), pipeline (split..publish)
+median and p95, sustained fps, camera drops, process CPU share (of one core; includes the Zenoh threads and
+the console-side decoding), bytes per map, latency p50/p99.
+
+    .venv/bin/python bench/bench_vision.py                      # 30 s, the configured defaults
+    .venv/bin/python bench/bench_vision.py --seconds 10 --matcher sgbm --threads 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import resource
+import socket
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import zenoh  # noqa: E402
+
+from common.mapcodec import decode_map  # noqa: E402
+from robot_edge.camera.replay import ReplayCamera  # noqa: E402
+from robot_edge.vision import pipeline  # noqa: E402
+from robot_edge.vision.config import VisionConfig  # noqa: E402
+from robot_edge.vision.synthetic import obstacle_scene  # noqa: E402
+
+
+def scenes(n: int) -> list[np.ndarray]:
+    """``n`` merged BGR frames: a box approaching and sliding, a second one crossing, a ground plane."""
+    out = []
+    for i in range(n):
+        t = i / n
+        near = 14 + 30 * t
+        boxes = ((int(60 + 140 * t), 60, int(50 + 40 * t), int(60 + 50 * t), near),
+                 (int(250 - 180 * t), 130, 40, 40, 22.0))  # fmt: skip
+        out.append(obstacle_scene(seed=i % 7, boxes=boxes, plain_box=i % 5 == 0).merged(bgr=True))
+    return out
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def zenoh_conf(listen: str | None = None, connect: str | None = None) -> zenoh.Config:
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("scouting/gossip/enabled", "false")
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps([listen]))
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps([connect]))
+    return conf
+
+
+def pct(values: list[float], q: float) -> float:
+    return float(np.percentile(values, q)) if values else float("nan")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seconds", type=float, default=30.0)
+    parser.add_argument("--fps", type=float, default=60.0)
+    parser.add_argument("--matcher", default=None, help="bm | sgbm | bm_dense (default: the configured one)")
+    parser.add_argument("--threads", type=int, default=None, help="cv2.setNumThreads (default: vision.num_threads)")
+    parser.add_argument("--codec", default=None)
+    parser.add_argument("--scale", type=int, default=None, help="map disparity scale, codes per px")
+    parser.add_argument("--scenes", type=int, default=60)
+    args = parser.parse_args()
+
+    section: dict[str, object] = {}
+    for key, value in (("matcher", args.matcher), ("num_threads", args.threads), ("codec", args.codec),
+                       ("map_scale", args.scale)):  # fmt: skip
+        if value is not None:
+            section[key] = value
+    config = VisionConfig.from_mapping(section)
+    folder = tempfile.TemporaryDirectory(prefix="bench_vision_")
+    for i, image in enumerate(scenes(args.scenes)):
+        cv2.imwrite(str(Path(folder.name) / f"frame{i:04d}.png"), image)
+    pipeline._HISTORY = 1_000_000  # keep every frame's stage times for this run
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    received: collections.deque[bytes] = collections.deque()
+    got = threading.Event()
+    latencies: list[float] = []
+    decode_ms: list[float] = []
+    decoded = 0
+    stop = threading.Event()
+
+    def on_sample(sample: zenoh.Sample) -> None:  # never blocks: store and return
+        received.append(sample.payload.to_bytes())
+        got.set()
+
+    def consumer() -> None:
+        nonlocal decoded
+        while not stop.is_set() or received:
+            if not received:
+                got.wait(0.1)
+                got.clear()
+                continue
+            message = received.popleft()
+            t0 = time.perf_counter()
+            header, _ = decode_map(message)
+            decode_ms.append((time.perf_counter() - t0) * 1e3)
+            latencies.append((time.monotonic() - header.capture_time) * 1e3)
+            decoded += 1
+
+    with zenoh.open(zenoh_conf(listen=endpoint)) as edge, zenoh.open(zenoh_conf(connect=endpoint)) as console:
+        sub = console.declare_subscriber("bench/disparity", on_sample)
+        pub = edge.declare_publisher("bench/disparity", congestion_control=zenoh.CongestionControl.DROP)
+        time.sleep(0.5)  # let the sessions connect and the subscription propagate
+        worker_thread = threading.Thread(target=consumer, daemon=True)
+        worker_thread.start()
+        camera = ReplayCamera(folder.name, realtime=True, loop=True, fps=args.fps, preload=True)
+        camera.connect()
+        worker = pipeline.VisionWorker(camera, section, lambda b: pub.put(b))
+        ru0, t0 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
+        worker.start()
+        time.sleep(args.seconds)
+        worker.stop()
+        wall = time.monotonic() - t0
+        ru1 = resource.getrusage(resource.RUSAGE_SELF)
+        time.sleep(0.3)
+        stop.set()
+        worker_thread.join(2.0)
+        camera.close()
+        sub.undeclare()
+        pub.undeclare()
+
+    w = worker
+    with w._lock:
+        stage = {s: list(v) for s, v in w._stage_ms.items()}
+        total = list(w._total_ms)
+        sizes = list(w._bytes)
+    status = w.status()
+    cpu = (ru1.ru_utime - ru0.ru_utime + ru1.ru_stime - ru0.ru_stime) / wall
+    published = status["published"]
+    cam = camera.status()
+    folder.cleanup()
+
+    print(f"# vision pipeline, {args.seconds:.0f} s real-time replay at {args.fps:.0f} fps, 320x240 per eye")
+    print(f"matcher {config.matcher} (block {config.block_size}, {config.num_disparities} disparities), codec "
+          f"{config.codec} scale {config.map_scale}, cv2.setNumThreads({config.num_threads}) -> "
+          f"cv2.getNumThreads() = {cv2.getNumThreads()}, OpenCV {cv2.__version__}")  # fmt: skip
+    print()
+    print("| stage | median ms | p95 ms |")
+    print("| --- | ---: | ---: |")
+    for s in pipeline.STAGES:
+        print(f"| {s} | {statistics.median(stage[s]):.3f} | {pct(stage[s], 95):.3f} |")
+    print(f"| pipeline (split..publish) | {statistics.median(total):.3f} | {pct(total, 95):.3f} |")
+    print()
+    print(f"sustained: {published / wall:.1f} maps/s published over {wall:.1f} s ({published} maps); camera drops "
+          f"{cam['drops']} of {cam['position']} frames ({100 * cam['drops'] / max(1, cam['position']):.2f} %)")
+    print(f"CPU: {100 * cpu:.1f} % of one core (whole process: pipeline, Zenoh both sides, console-side decode)")
+    print(f"bytes per map: mean {np.mean(sizes):,.0f}, median {np.median(sizes):,.0f}, max {np.max(sizes):,.0f} "
+          f"(raw 16-bit 153,600: {153600 / np.mean(sizes):.1f}x smaller)")  # fmt: skip
+    print(f"console decode: median {statistics.median(decode_ms):.3f} ms, p99 {pct(decode_ms, 99):.3f} ms; "
+          f"{decoded} of {published} maps received")  # fmt: skip
+    print(f"latency capture -> console-decoded over loopback Zenoh: p50 {pct(latencies, 50):.2f} ms, "
+          f"p99 {pct(latencies, 99):.2f} ms, max {max(latencies):.2f} ms")  # fmt: skip
+    options = (("matcher", args.matcher), ("threads", args.threads), ("codec", args.codec), ("scale", args.scale))
+    extra = " ".join(f"--{k} {v}" for k, v in options if v is not None)
+    print(f"\nreproduce: .venv/bin/python bench/bench_vision.py --seconds {args.seconds:g} {extra}".rstrip())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
