@@ -26,13 +26,13 @@ class ConfigError(ValueError):
 
 def check_range(key: str, value: float, lo: float, hi: float, *, lo_open: bool = False) -> None:
     """Raise :class:`ConfigError` unless ``lo <= value <= hi`` (``lo < value`` when ``lo_open``)."""
+    bracket = "(" if lo_open else "["
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"{key} = {value!r}: expected a number")
+        raise ConfigError(f"{key} = {value!r}: expected a number in {bracket}{lo}, {hi}]")
     if not math.isfinite(value):
-        raise ConfigError(f"{key} = {value!r}: expected a finite number")
+        raise ConfigError(f"{key} = {value!r}: expected a finite number in {bracket}{lo}, {hi}]")
     low_ok = value > lo if lo_open else value >= lo
     if not (low_ok and value <= hi):
-        bracket = "(" if lo_open else "["
         raise ConfigError(f"{key} = {value!r}: allowed range is {bracket}{lo}, {hi}]")
 
 

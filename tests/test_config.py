@@ -93,7 +93,7 @@ def test_non_numbers_and_non_finite_values_are_rejected_by_name(section: str, ke
         _build(section, key, bad)
     message = str(info.value)
     assert f"{section}.{key} = {bad!r}" in message
-    assert "expected" in message or "allowed" in message
+    assert re.search(r"(expected a (finite )?number in|allowed range is) [\[(]\S+, \S+\]", message), message
 
 
 @pytest.mark.parametrize(("section", "key"), INT_FIELDS)
