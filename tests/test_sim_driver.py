@@ -11,6 +11,7 @@ import pytest
 pytest.importorskip("mujoco")
 
 from common.config import ConfigError, RobotConfig
+from common.remap import detect_top_limb
 from robot_edge.camera.base import CameraError
 from robot_edge.camera.factory import open_camera
 from robot_edge.regulators.base import RegulatorError
@@ -19,6 +20,7 @@ from robot_edge.sim.camera import StereoRenderer, ideal_calibration
 from robot_edge.sim.config import SimCameraConfig, SimConfig
 from robot_edge.sim.driver import SimRegulatorDriver
 from robot_edge.sim.simulation import SHARED_KEY, Simulation
+from robot_edge.sim.topple import ToppleMonitor
 from robot_edge.vision.calibration import StereoCalibration
 
 pytestmark = pytest.mark.sim
@@ -38,7 +40,7 @@ def _wait_for(predicate, timeout: float = 20.0) -> bool:  # type: ignore[no-unty
 
 def test_factory_builds_the_sim_driver_and_write_returns_the_clamped_command() -> None:
     shared: dict[str, object] = {}
-    driver = open_regulator("sim", {"world": "carpet", "regulator_tau": 0.1}, ROBOT, shared)
+    driver = open_regulator("sim", {"world": "carpet", "regulator_tau": 0.1, "auto_remap": True}, ROBOT, shared)
     assert isinstance(driver, SimRegulatorDriver)
     with driver:
         sim = shared[SHARED_KEY]
@@ -55,6 +57,11 @@ def test_factory_builds_the_sim_driver_and_write_returns_the_clamped_command() -
         # The edge reads the IMU orientation through shared["orientation"].
         rotation = shared["orientation"]()  # type: ignore[operator]
         np.testing.assert_allclose(rotation @ rotation.T, np.eye(3), atol=1e-9)
+        assert detect_top_limb(rotation) == 1
+        monitor = shared["topple_monitor"]
+        assert isinstance(monitor, ToppleMonitor) and monitor.auto_remap
+        imu = shared["imu"]()  # type: ignore[operator]
+        assert monitor.update(imu.time, imu.rotation, imu.gyro, 0).top_limb == 1
     assert not sim.running
     np.testing.assert_array_equal(sim.commanded_pressures, sim.rest_pressures)  # close -> limbs at rest
     with pytest.raises(RegulatorError):

@@ -66,6 +66,9 @@ class SimConfig:
     """rad. Standard deviation of the orientation sensor's noise (0: perfect IMU)."""
     seed: int = 0
     """Seed of the IMU noise generator, so that noisy runs are reproducible."""
+    auto_remap: bool = False
+    """Remap the limb roles by itself once the robot has come to rest with another limb on top (beyond the
+    paper, where the operator confirms the suggested remap). Used by :class:`robot_edge.sim.topple.ToppleMonitor`."""
     realtime_factor: float = 1.0
     """Simulated seconds per wall second when the simulation runs on its own thread (1 = real time)."""
 
@@ -88,6 +91,8 @@ class SimConfig:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int):
             raise ConfigError(f"sim.seed = {self.seed!r}: expected an integer")
         check_range("sim.realtime_factor", self.realtime_factor, 0.01, 100.0)
+        if not isinstance(self.auto_remap, bool):
+            raise ConfigError(f"sim.auto_remap = {self.auto_remap!r}: expected true or false")
 
     @property
     def kp(self) -> float:

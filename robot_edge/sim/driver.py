@@ -6,6 +6,11 @@ shared)`` with the ``[sim]`` table (keys: :class:`robot_edge.sim.config.SimConfi
 :class:`robot_edge.sim.simulation.Simulation` in ``shared["simulation"]`` (or reuses the one the camera
 made) and, while connected, keeps its real-time thread running. Closing it puts the limbs at rest.
 
+It also puts into ``shared``: ``"orientation"`` (a callable giving the IMU's R_world_robot, which the edge
+turns into the top limb and the suggested remap in its state), ``"imu"`` (the callable returning a full
+:class:`robot_edge.sim.simulation.ImuReading`) and ``"topple_monitor"`` (a
+:class:`robot_edge.sim.topple.ToppleMonitor` configured with ``auto_remap``).
+
 Clamping is the regulator base class's: a pressure outside the range is limited, NaN or infinity becomes
 the low end of the range, and what was really commanded is returned.
 """
@@ -22,6 +27,7 @@ from common.config import RobotConfig
 from robot_edge.regulators.base import FloatArray, RegulatorDriver, RegulatorError, check_keys
 from robot_edge.sim.config import SimCameraConfig, SimConfig, split_section
 from robot_edge.sim.simulation import Simulation, shared_simulation
+from robot_edge.sim.topple import ToppleMonitor
 
 _KEYS = {f.name for f in dataclasses.fields(SimConfig)} | {f.name for f in dataclasses.fields(SimCameraConfig)}
 
@@ -49,8 +55,11 @@ class SimRegulatorDriver(RegulatorDriver):
             raise RegulatorError(f"sim: cannot build the simulated robot: {exc}") from exc
         sim.acquire()
         self.simulation = sim
-        # The edge reports the top limb and the suggested remap from this (R_world_robot from the IMU).
+        # The edge reports the top limb and the suggested remap from this (R_world_robot from the IMU) ...
         self.shared["orientation"] = lambda: sim.imu().rotation
+        # ... and may run the settling logic and the optional automatic remap with these.
+        self.shared["imu"] = sim.imu
+        self.shared["topple_monitor"] = ToppleMonitor(auto_remap=sim.config.auto_remap)
         self.connected = True
 
     def close(self) -> None:

@@ -1,9 +1,10 @@
 """The simulated robot: MuJoCo world, regulators, limb servos, IMU and ground truth.
 
-What one physics step does, in order (all per limb, vectorised over the four limbs):
+What the simulation does, in order (all per limb, vectorised over the four limbs):
 
 1. regulator lag: each of the 12 realised pressures follows its command as a first-order system,
-   ``dp/dt = (p_cmd - p) / tau``, discretised exactly: ``p += (p_cmd - p) (1 - exp(-dt / tau))``;
+   ``dp/dt = (p_cmd - p) / tau``, discretised exactly: ``p += (p_cmd - p) (1 - exp(-dt / tau))``
+   (steps 1-5 run every ``SERVO_PERIOD`` = 2 ms, with dt that interval);
 2. inverse pressure map (Sec. III-A): PMA length changes ``l = (p - offset) / gain``;
 3. zero-sum projection: the inextensible backbone only lets the PMAs realise ``l - mean(l)``
    (this is where pressures clipped at the regulator's range lose part of the bend, as on the robot);
@@ -42,6 +43,8 @@ FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
 
 PRESSURE_COUNT = 3 * LIMB_COUNT
+SERVO_PERIOD = 0.002
+"""s. Interval at which the regulator lag and the hinge servo targets are updated (see Simulation.step)."""
 _SQRT3 = math.sqrt(3.0)
 
 
@@ -143,8 +146,12 @@ class Simulation:
         self._rest = np.full(PRESSURE_COUNT, p.offset)
         self._command = self._rest.copy()
         self._pressure = self._rest.copy()
+        self.servo_steps = max(1, round(SERVO_PERIOD / self.config.timestep))
+        """Physics steps per regulator/servo update."""
+        self._phase = 0
         tau = self.config.regulator_tau
-        self._alpha = 1.0 if tau == 0.0 else -math.expm1(-self.config.timestep / tau)
+        interval = self.servo_steps * self.config.timestep
+        self._alpha = 1.0 if tau == 0.0 else -math.expm1(-interval / tau)
         self._theta = np.zeros(LIMB_COUNT)
         self._phi = np.zeros(LIMB_COUNT)
         self._targets = np.zeros((LIMB_COUNT, 2))
@@ -230,12 +237,22 @@ class Simulation:
         self._ctrl_view[:] = targets[:, None, :]
 
     def step(self, n: int = 1) -> None:
-        """Advance ``n`` physics steps (``n * timestep`` simulated seconds) as fast as possible."""
+        """Advance ``n`` physics steps (``n * timestep`` simulated seconds) as fast as possible.
+
+        The regulators and servo targets are updated every :attr:`servo_steps` physics steps (2 ms):
+        far faster than anything they model (a 0.15 s lag, limbs bending in tenths of a second), and it
+        saves a fifth of the cost of a step.
+        """
         mj_step, model, data = self._mj.mj_step, self.model, self.data
+        k = self.servo_steps
         with self.lock:
-            for _ in range(n):
-                self._update_targets()
-                mj_step(model, data)
+            while n > 0:
+                if self._phase == 0:
+                    self._update_targets()
+                chunk = min(n, k - self._phase)
+                mj_step(model, data, chunk)
+                self._phase = (self._phase + chunk) % k
+                n -= chunk
 
     def run_for(self, seconds: float) -> None:
         """Advance by ``seconds`` of simulated time (rounded to whole steps)."""
@@ -387,6 +404,7 @@ class Simulation:
             self._theta[:] = 0.0
             self._phi[:] = 0.0
             self.data.ctrl[:] = 0.0
+            self._phase = 0
             self._mj.mj_forward(self.model, self.data)
 
     def place(self, x: float, y: float, yaw: float, z: float | None = None, rotation: Any = None) -> None:
