@@ -186,8 +186,9 @@ class Simulation:
             raise ValueError(f"pressures: non-finite value at index {int(np.argmin(np.isfinite(values)))}")
         p = self.robot.pressure
         clamped = np.clip(values, p.p_min, p.p_max)
-        with self.lock:
-            self._command = clamped
+        # No lock: rebinding one attribute is atomic, the physics reads it once per servo update, and the
+        # edge's control loop must never wait for a physics chunk to finish.
+        self._command = clamped
         return clamped.copy()
 
     @property
@@ -213,7 +214,7 @@ class Simulation:
         the tests.
         """
         pressure = self._pressure
-        pressure += (self._command - pressure) * self._alpha  # step 1, exact first-order lag
+        pressure += (self._command - pressure) * self._alpha  # step 1, exact first-order lag (one read)
         p = self.robot.pressure
         inv_gain, offset = 1.0 / p.gain, p.offset
         two_over_r = 2.0 / self.robot.module.radius
@@ -286,7 +287,7 @@ class Simulation:
         return self._thread is not None and self._thread.is_alive()
 
     def _run(self) -> None:
-        chunk = max(1, round(0.004 / self.config.timestep))  # 4 ms of physics per lock hold
+        chunk = self.servo_steps  # one servo period (2 ms) of physics per lock hold
         rate = self.config.realtime_factor
         wall0, sim0 = time.monotonic(), self.time
         try:
