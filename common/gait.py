@@ -18,9 +18,9 @@ Pipeline of one tick
 5. Remapping (Sec. V-E): role k is played by physical limb ``roles[k]``; its target angle becomes
    ``theta - twist[k]`` (:mod:`common.remap`). A change of orientation first brings the gait to rest
    (all limbs straight, where every role assignment gives the same pressures), then switches.
-6. Eq. (5): ``theta = atan2(y, x)``, ``phi = g^-1(r / L)`` (fixed-cost scalar solver, cached per limb
-   while its radius does not change); eq. (1): PMA length changes; pressure map
-   ``P = gain l + offset`` clipped to ``[p_min, p_max]``, with every clipped PMA reported.
+6. Eq. (5): ``theta = atan2(y, x)``, ``phi = g^-1(r / L)`` (:func:`phi_of_ratio`, a fixed-cost Hermite
+   table, memoised per limb while its radius does not change); eq. (1): PMA length changes; pressure
+   map ``P = gain l + offset`` clipped to ``[p_min, p_max]``, with every clipped PMA reported.
 
 The limb-tip circle (eq. 9)
 ---------------------------
@@ -249,6 +249,7 @@ class GaitCore:
         self._cog_threshold = gait.cog_shift_threshold
         self._cog_ramp = gait.cog_shift_ramp
         self._cog_reach = gait.cog_shift_reach
+        # The manoeuvres use the same radius bound as the gaits (rho_max is checked against the reach).
         self._correction_rho = min(gait.correction_rho, gait.rho_max)
         if phi_solver is None:
             self._phi_solver: Callable[[float], float] = phi_of_ratio
@@ -256,8 +257,10 @@ class GaitCore:
         else:
             self._phi_solver = phi_solver
             self._use_cache = False
-        # Per physical limb: the last (s, phi) solved; exact-equality memo of a pure function.
-        self._phi_cache: list[list[float]] = [[-1.0, 0.0] for _ in range(_ROLE_LIMBS)]
+        # Per physical limb: the last (s, phi) solved, an exact-equality memo of a pure function. Each
+        # entry is replaced as one tuple, so a core shared between threads never pairs an s with
+        # another s's phi.
+        self._phi_cache: list[tuple[float, float]] = [(-1.0, 0.0)] * _ROLE_LIMBS
 
         s3, s4, ts = float(gait.limb3_sense), float(gait.limb4_sense), float(gait.turn_sense)
         b3, b4 = gait.limb3_phase, gait.limb4_phase
@@ -307,9 +310,9 @@ class GaitCore:
         )
         self._rest = rest_pressures(config)
         self._one_hot = tuple(tuple(1.0 if i == m else 0.0 for i in range(len(MODES))) for m in range(len(MODES)))
-        # One-entry memo of the joystick map: the stick changes at the intent rate, not every tick.
-        self._last_stick: tuple[float, float] = (math.nan, math.nan)
-        self._last_decision = self._rest_decision
+        # One-entry memo of the joystick map (the stick changes at the intent rate, not every tick), held
+        # as one tuple for the same reason as the phi memo.
+        self._last_decision: tuple[float, float, StickDecision] = (math.nan, math.nan, self._rest_decision)
 
     # -----------------------------------------------------------------------------------------------
 
@@ -340,12 +343,13 @@ class GaitCore:
         elif command.manoeuvre is not None:
             decision = self._manoeuvre_targets[command.manoeuvre]
         else:
-            stick = (command.sigma_x, command.sigma_y)
-            if stick == self._last_stick:
-                decision = self._last_decision
+            sx, sy = command.sigma_x, command.sigma_y
+            last = self._last_decision
+            if sx == last[0] and sy == last[1]:
+                decision = last[2]
             else:
-                decision = decide(stick[0], stick[1], self.config.joystick, self._rho_max)
-                self._last_stick, self._last_decision = stick, decision
+                decision = decide(sx, sy, self.config.joystick, self._rho_max)
+                self._last_decision = (sx, sy, decision)
         mode = decision.mode
 
         # 3. radii slew at rho_rate
@@ -455,8 +459,7 @@ class GaitCore:
                     phi = memo[1]
                 else:
                     phi = solver(s)
-                    memo[0] = s
-                    memo[1] = phi
+                    cache[j] = (s, phi)
             thetas[j] = math.remainder(theta, _TWO_PI)
             phis[j] = phi
             # eq. (1): l_i = -r phi cos(2 pi (i-1)/3 - theta), expanded in cos(theta), sin(theta);
