@@ -65,7 +65,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="tetra kinematics",
         description="Print the gait core's 12 PMA pressures (bar) over time as CSV, for a fixed stick input.",
-        epilog="Columns: " + ",".join(HEADER),
+        epilog=(
+            "columns (time s, phase cycles, mode, rho m, pressures bar in physical-limb order):\n  "
+            + ",".join(HEADER)
+            + "\n\nexample: tetra kinematics --sx 0.03 --sy 0.1 --duration 4 --rate 50"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     x_axis = parser.add_mutually_exclusive_group()
     x_axis.add_argument("--sx", type=float, help="stick X, right +, in [-0.12, 0.12] (default 0)")

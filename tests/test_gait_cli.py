@@ -123,7 +123,7 @@ def test_help_lists_the_columns(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exc:
         main(["--help"])
     assert exc.value.code == 0
-    assert ",".join(HEADER) in capsys.readouterr().out.replace("\n", "")
+    assert "  " + ",".join(HEADER) in capsys.readouterr().out.splitlines()
 
 
 def test_tetra_dispatches_kinematics(capsys: pytest.CaptureFixture[str]) -> None:
