@@ -44,9 +44,10 @@ class PressureBars(Static):
 
     def show(self, pressures: Sequence[float] | None, roles: Sequence[int], *, stale: bool = False) -> None:
         """New pressures (bar, 12, physical-limb order) and roles; ``stale`` greys them (robot offline)."""
-        self.pressures = None if pressures is None else tuple(pressures)
-        self.roles = tuple(roles)
-        self.stale = stale
+        new = (None if pressures is None else tuple(pressures), tuple(roles), stale)
+        if new == (self.pressures, self.roles, self.stale):
+            return
+        self.pressures, self.roles, self.stale = new
         self.refresh()
 
     def render(self) -> Text:

@@ -37,8 +37,17 @@ class RobotPanel(Static):
     def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)  # type: ignore[arg-type]
         self.status: LinkStatus | None = None
+        self._key: object = None
 
     def show(self, status: LinkStatus) -> None:
+        """Redraw only if something shown changed (the state's seq and time change with every state)."""
+        s = status.state
+        key = (None if s is None else (s.gait, s.pose, s.safety, s.errors[-1:]), online(status),
+               None if status.state_age is None or online(status) else round(status.state_age), status.controls,
+               status.console_id)
+        if key == self._key:
+            return
+        self._key = key
         self.status = status
         self.refresh()
 

@@ -73,9 +73,13 @@ class StickView(Static):
         self.cols = 2 * self.rows - 1  # cells are about twice as tall as wide: this looks square
         self.sample = StickSample()
         self.input_name = "keyboard"
+        self._bg: list[list[tuple[str, str]]] = []
+        self._bg_key: object = None
 
     def show(self, sample: StickSample, input_name: str | None = None) -> None:
-        """Draw a new stick sample."""
+        """Draw a new stick sample (nothing is redrawn if it did not change)."""
+        if sample == self.sample and (input_name is None or input_name == self.input_name):
+            return
         self.sample = sample
         if input_name is not None:
             self.input_name = input_name
@@ -93,16 +97,18 @@ class StickView(Static):
         r = round((1.0 - min(max(sigma_y / s, -1.0), 1.0)) / 2.0 * (self.rows - 1))
         return c, r
 
-    def render(self) -> Text:
+    def _background(self) -> list[list[tuple[str, str]]]:
+        """The map without the marker, one (char, style) per cell; computed once per configuration."""
+        key = (self.joystick, self.gait.rho_max, self.rows)
+        if self._bg_key == key:
+            return self._bg
         j, s = self.joystick, self.joystick.sigma_max
         half_c, half_r = (self.cols - 1) / 2, (self.rows - 1) / 2
         cell_x, cell_y = s / half_c, s / half_r  # stick units per cell
-        marker = self.cell_of(*self.sample.active) if self.sample.ok else None
-        raw = self.cell_of(self.sample.sigma_x, self.sample.sigma_y)
-        grid: list[Text] = [Text(f"{'forward':^{self.cols + 2}}", style="dim")]
+        rows: list[list[tuple[str, str]]] = []
         for r in range(self.rows):
             sy = (half_r - r) * cell_y
-            line = Text("│", style="dim")
+            row: list[tuple[str, str]] = []
             for c in range(self.cols):
                 sx = (c - half_c) * cell_x
                 mode = decide(sx, sy, j, self.gait.rho_max).mode
@@ -113,11 +119,28 @@ class StickView(Static):
                 v = math.hypot(sx, sy)
                 if any(abs(v - ring) < 0.25 * math.hypot(cell_x, cell_y) for ring in (s / 3, 2 * s / 3, s)):
                     char, style = "·", style + " red"  # constant v: the trajectory radius of eq. (10a)
-                if (c, r) == marker:
-                    char, style = ("●", "bold bright_white on red") if self.sample.enabled else ("○", "bold white")
-                elif marker is None and (c, r) == raw:
-                    char, style = "×", "bold yellow"
-                line.append(char, style=style)
+                row.append((char, style))
+            rows.append(row)
+        self._bg, self._bg_key = rows, key
+        return rows
+
+    def render(self) -> Text:
+        j = self.joystick
+        marker = self.cell_of(*self.sample.active) if self.sample.ok else None
+        raw = self.cell_of(self.sample.sigma_x, self.sample.sigma_y)
+        grid: list[Text] = [Text(f"{'forward':^{self.cols + 2}}", style="dim")]
+        for r, row in enumerate(self._background()):
+            cells = list(row)
+            if marker is not None and marker[1] == r:
+                cells[marker[0]] = ("●", "bold bright_white on red") if self.sample.enabled else ("○", "bold white")
+            elif marker is None and raw[1] == r:
+                cells[raw[0]] = ("×", "bold yellow")
+            line = Text("│", style="dim")
+            start = 0
+            for k in range(1, len(cells) + 1):  # one span per run of equal style: far fewer spans to lay out
+                if k == len(cells) or cells[k][1] != cells[start][1]:
+                    line.append("".join(ch for ch, _ in cells[start:k]), style=cells[start][1])
+                    start = k
             line.append("│", style="dim")
             grid.append(line)
         grid.append(Text(f"{'backward':^{self.cols + 2}}", style="dim"))
