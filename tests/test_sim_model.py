@@ -17,6 +17,7 @@ from common.kinematics.module import (
     PHI_MAX,
     centre_line_point,
     configuration_from_lengths,
+    g,
     lengths_from_pressures,
     pma_lengths,
     pressures_from_lengths,
@@ -111,10 +112,14 @@ def test_chain_tip_follows_eq4_to_the_discretisation_bound(theta: float, phi: fl
     model, lay = _KIN_MODEL
     tips = _posed_tip(model, lay, theta, phi)
     expected = centre_line_point(theta, phi, 1.0, ROBOT.module.length)
-    # Trapezoidal rule on the tangent: |error| <= L phi^2 / (12 N^2), plus the hinge pair's residual twist
-    # (order a^2 / 4 per joint, moving later links sideways by at most L a^2 / 4 in total).
+    # Trapezoidal rule on the tangent: |error| <= L phi^2 / (12 N^2). Plus the hinge pairs' residual twist:
+    # each universal joint twists the chain by about a^2 sin(2 theta) / 4 (a = phi / N) about the link axis,
+    # so joint k bends in a plane turned by at most k times that; the tip moves by at most
+    # N a^2 |sin 2 theta| / 4 times its lateral reach L g(phi).
     n, length = lay.links, ROBOT.module.length
-    bound = length * phi**2 / (12 * n * n) + length * (phi / n) ** 2 / 4 + 1e-9
+    a = phi / n
+    twist = n * a * a * abs(math.sin(2.0 * theta)) / 4.0
+    bound = length * phi**2 / (12 * n * n) + twist * length * float(g(phi)) + 1e-9
     for j in range(4):
         assert np.linalg.norm(tips[j] - expected) <= bound
 
