@@ -340,21 +340,26 @@ def test_in_place_turning(sx: float, mode: GaitMode, sign: float) -> None:
     assert outputs[-1].pressures[:3] == (0.5, 0.5, 0.5)
 
 
-@pytest.mark.parametrize(("left", "expected"), [(True, -1.0), (False, 1.0)])
-def test_left_turn_matches_printed_sec_ivc_form(left: bool, expected: float) -> None:
-    """Sec. IV-C prints the left turn as x = rho cos(wt), y = rho sin(wt + pi): theta = -wt. The core's
-    Limb2 angle advances at -2 pi / tau for the left turn and +2 pi / tau for the right one."""
+def test_in_place_turns_follow_sec_ivc() -> None:
+    """Sec. IV-C prints the left turn as x = rho cos(wt), y = rho sin(wt + pi) on Limbs 2-4: the core's
+    targets are exactly that (compared through theta = atan2(y, x)). The right turn is printed with -rho
+    in x: x = -rho cos(wt), y = rho sin(wt + pi), i.e. theta = wt + pi, the opposite sense; the core uses
+    that sense starting from the stance point (theta = wt), which only moves where a fresh right turn
+    starts on the circle (the phase runs on across modes and changes of mode cross-fade)."""
     core = GaitCore(CFG)
-    command = GaitCommand(-0.06 if left else 0.06, 0.0)
-    state, _ = settle(core, command)
-    for phase in (0.0, 0.2, 0.45, 0.7):
-        _, out = core.step(state._replace(phase=phase), command, 0.0)
-        angle = expected * 2 * math.pi * phase
-        x, y = 0.06 * math.cos(angle), 0.06 * math.sin(angle)
-        if left:
-            assert (x, y) == pytest.approx((0.06 * math.cos(2 * math.pi * phase),
-                                            0.06 * math.sin(2 * math.pi * phase + math.pi)), abs=1e-15)
-        assert math.remainder(out.theta[1] - math.atan2(y, x), 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
+    left, right = GaitCommand(-0.05, 0.0), GaitCommand(0.05, 0.0)
+    left_state, _ = settle(core, left)
+    right_state, _ = settle(core, right)
+    for phase in (0.0, 0.2, 0.45, 0.7, 0.93):
+        wt = 2 * math.pi * phase
+        _, out_left = core.step(left_state._replace(phase=phase), left, 0.0)
+        _, out_right = core.step(right_state._replace(phase=phase), right, 0.0)
+        printed_left = math.atan2(0.05 * math.sin(wt + math.pi), 0.05 * math.cos(wt))
+        printed_right = math.atan2(0.05 * math.sin(wt + math.pi), -0.05 * math.cos(wt))
+        for limb in (1, 2, 3):
+            assert math.remainder(out_left.theta[limb] - printed_left, 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
+            assert math.remainder(out_right.theta[limb] - (printed_right - math.pi), 2 * math.pi) == pytest.approx(
+                0.0, abs=1e-12)
 
 
 # ---------------------------------------------------------------------------------------------------
