@@ -157,8 +157,9 @@ def load_run(path: str | Path, *, progress: Any = None) -> RunData:
             robot = meta.get("robot_id") or keys.robot_id_from_key(message.key)
         t = (message.log_time - first_ns) / 1e9
         run.end_s = max(run.end_s, t)
-        run.counts[message.key + ("#raw" if message.kind == KIND_RAW else "")] += 1
-        if message.kind in (KIND_RAW, "liveliness"):
+        if message.on_wire:
+            run.counts[message.key + ("#raw" if message.kind == KIND_RAW else "")] += 1
+        if message.kind in (KIND_RAW, "liveliness", "map"):
             continue
         obj = message.json()
         suffix = message.key.split("/", 2)[2] if message.key.count("/") >= 2 else message.key
@@ -172,7 +173,7 @@ def load_run(path: str | Path, *, progress: Any = None) -> RunData:
             if len(pending) > 10000:  # intents never echoed (edge gone): keep memory bounded
                 for k in list(pending)[:5000]:
                     del pending[k]
-        elif message.kind == "map":
+        elif message.kind == "map_header":
             header = obj.get("header") or {}
             run.map_t.append(t)
             run.map_bytes.append(int(obj.get("size", 0)))

@@ -13,11 +13,12 @@ File layout (MCAP, https://mcap.dev; opens in Foxglove and the ``mcap`` CLI):
   map in JSON (schema ``tetra.Intent`` / ``tetra.RobotState``). The wire bytes are restored exactly by
   msgpack-encoding the JSON again; the recorder checks that this round trip is exact before it relies on
   it, else the message goes to the raw channel.
-- ``disparity`` maps are kept as their exact wire bytes (base64 in field ``payload``) with the codec header
-  (common/mapcodec.py) decoded to JSON beside them (schema ``tetra.DisparityMap``): cheap (no
-  decompression, no image encoding on the robot), exact for replay, and the header (nearest obstacle,
-  valid fraction, sequence, capture time) is plottable in Foxglove. docs/recording.md gives the measured
-  alternative (a foxglove.CompressedImage PNG per map) and why it is not the default.
+- ``disparity`` maps are kept as their exact wire bytes on topic ``<key>`` (message encoding
+  ``tetra-mapcodec``, no schema: common/mapcodec.py is the format), and their codec header is decoded to
+  JSON on topic ``<key>#header`` (schema ``tetra.MapHeader``): no decompression, no re-encoding and no
+  base64 on the robot, exact for replay, and the header (nearest obstacle, valid fraction, sequence,
+  capture time) plots in Foxglove. docs/recording.md gives the measured alternatives (base64 inside JSON,
+  a foxglove.CompressedImage PNG per map) and why they are not the default.
 - Any other msgpack map (``sim/pose``, future keys) is written as JSON (schema inferred loosely).
 - Messages that fail validation, or do not convert to JSON exactly, are kept byte for byte on a channel
   with topic ``<key>#raw`` (schema ``tetra.RawMessage``: reason, error, base64 payload). Nothing on the
@@ -89,13 +90,18 @@ _YIELD: Final = 0.0001
 KIND_INTENT: Final = "intent"
 KIND_STATE: Final = "state"
 KIND_MAP: Final = "map"
+KIND_MAP_HEADER: Final = "map_header"
 KIND_MSGPACK: Final = "msgpack"
 KIND_RAW: Final = "raw"
 KIND_LIVELINESS: Final = "liveliness"
 _JSON_KINDS: Final = (KIND_INTENT, KIND_STATE, KIND_MSGPACK)
 """Kinds whose JSON message *is* the msgpack wire map."""
-_B64_KINDS: Final = (KIND_MAP, KIND_RAW)
+_B64_KINDS: Final = (KIND_RAW,)
 """Kinds whose JSON message carries the wire bytes in base64 field ``payload``."""
+MAP_ENCODING: Final = "tetra-mapcodec"
+"""MCAP message encoding of the raw map channel (the bytes of common/mapcodec.py)."""
+NOT_WIRE_KINDS: Final = (KIND_LIVELINESS, KIND_MAP_HEADER)
+"""Kinds that record something about the traffic rather than a message that was on the wire."""
 
 
 class RecordingError(RuntimeError):
@@ -175,11 +181,11 @@ def json_schemas() -> dict[str, bytes]:
                                 "Operator intent, console -> edge (common/protocol.py Intent; docs/protocol.md)"),
         "tetra.RobotState": _titled(_infer_schema(states), "tetra.RobotState",
                                     "Robot state, edge -> consoles (common/protocol.py RobotState)"),
-        "tetra.DisparityMap": _titled(
-            {"type": "object", "required": ["size", "payload"],
+        "tetra.MapHeader": _titled(
+            {"type": "object", "required": ["header", "header_error", "size"],
              "properties": {"header": header_schema, "header_error": {"type": ["string", "null"]},
-                            "size": {"type": "integer"}, "payload": b64}},
-            "tetra.DisparityMap", "Disparity map: exact wire bytes (payload) and the decoded codec header"),
+                            "size": {"type": "integer"}}},
+            "tetra.MapHeader", "The codec header of a disparity map on <key> (size in bytes); error if unreadable"),
         "tetra.Message": _titled({"type": "object"}, "tetra.Message",
                                  "A msgpack map on a robot key without a published schema, as JSON"),
         "tetra.RawMessage": _titled(
@@ -193,9 +199,9 @@ def json_schemas() -> dict[str, bytes]:
     }
 
 
-_SCHEMA_OF_KIND: Final = {KIND_INTENT: "tetra.Intent", KIND_STATE: "tetra.RobotState", KIND_MAP: "tetra.DisparityMap",
-                          KIND_MSGPACK: "tetra.Message", KIND_RAW: "tetra.RawMessage",
-                          KIND_LIVELINESS: "tetra.Liveliness"}
+_SCHEMA_OF_KIND: Final = {KIND_INTENT: "tetra.Intent", KIND_STATE: "tetra.RobotState",
+                          KIND_MAP_HEADER: "tetra.MapHeader", KIND_MSGPACK: "tetra.Message",
+                          KIND_RAW: "tetra.RawMessage", KIND_LIVELINESS: "tetra.Liveliness"}
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -267,16 +273,24 @@ def _raw(reason: str, error: str | None, payload: bytes) -> tuple[str, bytes]:
     return KIND_RAW, _dumps({"reason": reason, "error": error, "size": len(payload), "payload": _b64(payload)})
 
 
-def convert(kind: str, payload: bytes) -> tuple[str, bytes]:
-    """One sample -> (kind actually written, JSON bytes). Never raises for bad payloads: they become raw."""
+def convert(kind: str, payload: bytes) -> list[tuple[str, bytes]]:
+    """One sample -> the (kind, data) messages to write. Never raises for bad payloads: they become raw.
+
+    A map gives two: its wire bytes as they are, and its header as JSON. Anything else gives one JSON
+    message: the wire map, or a raw record of a payload that is invalid or not exactly JSON-convertible.
+    """
     if kind == KIND_MAP:
         try:
             header: dict[str, Any] | None = map_header_json(payload)
             error = None
         except (ValueError, struct.error) as exc:
             header, error = None, str(exc)
-        return KIND_MAP, _dumps({"header": header, "header_error": error, "size": len(payload),
-                                 "payload": _b64(payload)})
+        return [(KIND_MAP, payload), (KIND_MAP_HEADER, _dumps({"header": header, "header_error": error,
+                                                               "size": len(payload)}))]
+    return [_convert_one(kind, payload)]
+
+
+def _convert_one(kind: str, payload: bytes) -> tuple[str, bytes]:
     try:
         if kind == KIND_INTENT:
             protocol.decode_intent(payload)
@@ -302,14 +316,14 @@ def convert(kind: str, payload: bytes) -> tuple[str, bytes]:
 
 def restore_payload(kind: str, data: bytes) -> bytes:
     """The wire bytes of a recorded message from its JSON (inverse of :func:`convert`)."""
+    if kind == KIND_MAP:
+        return data
     obj = json.loads(data)
     if kind in _JSON_KINDS:
         return bytes(msgpack.packb(obj, use_bin_type=True))
     if kind in _B64_KINDS:
         return base64.b64decode(obj["payload"], validate=True)
-    if kind == KIND_LIVELINESS:
-        return b""
-    raise RecordingError(f"unknown message kind {kind!r}")
+    raise RecordingError(f"a {kind!r} record describes traffic; it has no wire payload")
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -416,6 +430,7 @@ class Recorder:
         self._started_ns = 0
         self._callback_errors = 0
         self._queries_pending = False
+        self._chunk_bytes = 0
 
     # -- life cycle ---------------------------------------------------------------------------------
 
@@ -450,8 +465,9 @@ class Recorder:
         compression = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                        "none": CompressionType.NONE}[self._compression]
         try:
-            self._writer = Writer(self._stream, chunk_size=self._chunk_size, compression=compression,
-                                  enable_crcs=True)
+            # Chunks are closed here (see _write), not by the library, so that the records of one sample
+            # (a map and its header) always share a chunk and a time limit applies too.
+            self._writer = Writer(self._stream, chunk_size=1 << 40, compression=compression, enable_crcs=True)
             self._writer.start(profile=PROFILE, library=f"tetra-teleop recorder {FORMAT_VERSION}")
             for name, data in json_schemas().items():
                 self._schema_ids[name] = self._writer.register_schema(name=name, encoding="jsonschema", data=data)
@@ -620,10 +636,11 @@ class Recorder:
     def _channel(self, kind: str, key: str, encoding: str) -> int:
         ident = self._channels.get((kind, key))
         if ident is None:
-            topic = f"{key}#raw" if kind == KIND_RAW else key
+            topic = f"{key}#raw" if kind == KIND_RAW else f"{key}#header" if kind == KIND_MAP_HEADER else key
+            schema = 0 if kind == KIND_MAP else self._schema_ids[_SCHEMA_OF_KIND[kind]]
             # The Zenoh encoding of the key's first sample, so a replay publishes with the same one.
             ident = self._writer.register_channel(
-                topic=topic, message_encoding="json", schema_id=self._schema_ids[_SCHEMA_OF_KIND[kind]],
+                topic=topic, message_encoding=MAP_ENCODING if kind == KIND_MAP else "json", schema_id=schema,
                 metadata={"key": key, "kind": kind, "zenoh_encoding": encoding})
             self._channels[(kind, key)] = ident
         return int(ident)
@@ -633,30 +650,35 @@ class Recorder:
         if self._error is not None:
             self.counters.lost += 1
             return
-        if kind == KIND_LIVELINESS:
-            written_kind, data = kind, _dumps({"alive": payload == b"\x01"})
-        else:
-            written_kind, data = convert(kind, payload)
+        alive = kind == KIND_LIVELINESS
+        records = [(kind, _dumps({"alive": payload == b"\x01"}))] if alive else convert(kind, payload)
         try:
-            channel = self._channel(written_kind, key, encoding)
-            self._writer.add_message(channel_id=channel, log_time=log_time, publish_time=log_time, data=data,
-                                     sequence=self.counters.written & 0xFFFFFFFF)
+            for written_kind, data in records:
+                channel = self._channel(written_kind, key, encoding)
+                self._writer.add_message(channel_id=channel, log_time=log_time, publish_time=log_time, data=data,
+                                         sequence=self.counters.written & 0xFFFFFFFF)
+                self._bytes_written += len(data)
         except OSError as exc:
             self.counters.lost += 1
             self._fail(exc)
             return
+        self._chunk_bytes += sum(len(data) for _, data in records)
+        if self._chunk_bytes >= self._chunk_size:
+            self._flush(sync=False)
         self.counters.written += 1
-        self.counters.by_kind[written_kind] = self.counters.by_kind.get(written_kind, 0) + 1
-        if written_kind == KIND_RAW:
+        main_kind = records[0][0]
+        self.counters.by_kind[main_kind] = self.counters.by_kind.get(main_kind, 0) + 1
+        if main_kind == KIND_RAW:
             self.counters.raw += 1
-        self._bytes_written += len(data)
 
-    def _flush(self) -> None:
+    def _flush(self, *, sync: bool = True) -> None:
+        """Close the open chunk and hand it to the OS; fsync too when ``sync`` (on the time limit)."""
         if self._error is not None:
             return
+        self._chunk_bytes = 0
         try:
             self._writer.flush()
-            if self._fsync and self._stream is not None:
+            if sync and self._fsync and self._stream is not None:
                 try:
                     os.fsync(self._stream.fileno())
                 except (AttributeError, OSError, ValueError) as exc:
@@ -716,7 +738,7 @@ class Recorder:
         return {
             "path": self.path, "recording": self._accepting, "received": c.received, "written": c.written,
             "dropped": c.dropped, "lost": c.lost, "raw": c.raw, "flushes": c.flushes,
-            "queue": len(self._queue), "queue_bytes": self._queued_bytes, "json_bytes": self._bytes_written,
+            "queue": len(self._queue), "queue_bytes": self._queued_bytes, "bytes_in": self._bytes_written,
             "callback_errors": self._callback_errors, "disk_full": self._disk_full, "error": self._error,
         }
 
@@ -744,7 +766,7 @@ class RecordedMessage:
     key: str
     """The Zenoh key it was received on."""
     kind: str
-    """intent | state | map | msgpack | raw | liveliness."""
+    """intent | state | map | msgpack | raw (messages that were on the wire) | liveliness | map_header."""
     log_time: int
     """ns since the Unix epoch (recorder's clock, see module docstring)."""
     sequence: int
@@ -753,6 +775,11 @@ class RecordedMessage:
     """The JSON message as recorded."""
     encoding: str = ""
     """The Zenoh encoding the key's first sample carried ("" if unknown)."""
+
+    @property
+    def on_wire(self) -> bool:
+        """True for a message that was received on Zenoh (not a liveliness change or a map header)."""
+        return self.kind not in NOT_WIRE_KINDS
 
     def payload(self) -> bytes:
         """The exact bytes that were received on Zenoh."""
@@ -1018,7 +1045,7 @@ def main(argv: list[str]) -> int:
                     break
                 if not args.quiet:
                     print(f"\r{time.monotonic() - t0:7.1f} s  {st['written']} messages  "
-                          f"{st['json_bytes'] / 1e6:.1f} MB json  dropped {st['dropped']}", end="",
+                          f"{st['bytes_in'] / 1e6:.1f} MB  dropped {st['dropped']}", end="",
                           file=sys.stderr, flush=True)
         finally:
             status = recorder.close()

@@ -5,7 +5,8 @@ Every recorded message is published again on its own key with its exact wire byt
 possible with ``--unpaced``), from ``--start`` seconds into the recording to ``--end``. While it runs, the
 replay holds the robot's liveliness token and answers the info and config queries with the recorded
 replies, so a console cannot tell it from the live robot. Paced, publishers use the edge's quality of
-service (congestion control DROP, maps at low priority); unpaced, they block instead so nothing is lost.
+service (congestion control DROP, maps at low priority); unpaced, or with ``--block``, they block
+instead so nothing is lost.
 
 Safety: recorded operator intents (``cmd/``) are not published unless ``--include-commands`` is given,
 and the replay refuses to start when a robot with the same id is alive on the network (a real edge would
@@ -32,7 +33,6 @@ import msgpack
 from common import keys
 from robot_edge.recording import (
     KIND_INTENT,
-    KIND_LIVELINESS,
     KIND_MAP,
     KIND_STATE,
     Progress,
@@ -57,7 +57,8 @@ class ReplayStats:
 
     published: int = 0
     skipped: int = 0
-    """Messages not published: intents without include_commands, liveliness records."""
+    """Recorded messages not published: intents without include_commands (liveliness and map-header
+    records are not messages and are not counted)."""
     by_kind: dict[str, int] = field(default_factory=dict)
     elapsed: float = 0.0
     """s. Wall time from the first to the last publication."""
@@ -86,8 +87,10 @@ class Replayer:
     """Publishes one recording on an open Zenoh session (the session stays the caller's).
 
     ``speed`` > 0 divides the recorded gaps; ``None`` publishes as fast as possible. ``start`` and ``end``
-    are seconds from the start of the recording. ``on_publish(message, key, payload)`` is called after
-    each publication (tests, progress).
+    are seconds from the start of the recording. ``block`` chooses congestion control BLOCK (every
+    message delivered, the publisher waits) over DROP (the edge's: a slow link loses messages, never
+    delays them); by default BLOCK only when unpaced. ``on_publish(message, key, payload)`` is called
+    after each publication (tests, progress).
     """
 
     def __init__(
@@ -101,6 +104,7 @@ class Replayer:
         robot_id: str | None = None,
         include_commands: bool = False,
         check_live: bool = True,
+        block: bool | None = None,
         progress: Callable[[int, int], None] | None = None,
         on_publish: Callable[[RecordedMessage, str, bytes], None] | None = None,
     ) -> None:
@@ -124,6 +128,7 @@ class Replayer:
         self.check_live = check_live
         self.progress = progress
         self.on_publish = on_publish
+        self.block = speed is None if block is None else block
         self._publishers: dict[str, Any] = {}
         self._queryables: list[Any] = []
         self._token: Any = None
@@ -151,10 +156,10 @@ class Replayer:
         if pub is None:
             import zenoh
 
-            # Paced, the edge's congestion control (DROP: never queue stale data); unpaced, BLOCK, because
-            # whoever replays as fast as possible wants every message and is not a live operator.
-            drop = zenoh.CongestionControl.DROP if self.speed is not None else zenoh.CongestionControl.BLOCK
-            options: dict[str, Any] = {"congestion_control": drop}
+            # Paced, the edge's congestion control by default (DROP: never queue stale data); unpaced,
+            # BLOCK, because whoever replays as fast as possible wants every message.
+            congestion = zenoh.CongestionControl.BLOCK if self.block else zenoh.CongestionControl.DROP
+            options: dict[str, Any] = {"congestion_control": congestion}
             if message.encoding:
                 options["encoding"] = zenoh.Encoding(message.encoding)
             # The quality of service the edge uses (robot_edge/transport.py): maps low, never queued.
@@ -213,7 +218,9 @@ class Replayer:
                     if name not in served and name in stats.summary.metadata:
                         served.add(name)
                         self._serve(name, stats.summary.metadata[name], source, target)
-                if message.kind == KIND_LIVELINESS or (message.kind == KIND_INTENT and not self.include_commands):
+                if not message.on_wire:
+                    continue
+                if message.kind == KIND_INTENT and not self.include_commands:
                     stats.skipped += 1
                     continue
                 if stop.is_set():
@@ -271,6 +278,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--include-commands", action="store_true",
                         help="also publish the recorded operator intents (cmd/): a live edge would act on them")
     parser.add_argument("--loop", action="store_true", help="start again at the end, until interrupted")
+    parser.add_argument("--block", action="store_true",
+                        help="congestion control BLOCK: deliver every message even if the link is slow")
     parser.add_argument("--force", action="store_true", help="replay even if the robot id is alive on the network")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     add_zenoh_arguments(parser)
@@ -295,6 +304,7 @@ def main(argv: list[str]) -> int:
                 replayer = Replayer(args.recording, session, speed=None if args.unpaced else args.speed,
                                     start=args.start, end=args.end, robot_id=args.robot,
                                     include_commands=args.include_commands, check_live=check_live,
+                                    block=True if args.block else None,
                                     progress=progress)
                 stats = replayer.run(stop)
             except (ReplayError, RecordingError, ValueError) as exc:

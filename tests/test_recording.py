@@ -26,8 +26,10 @@ from common import keys, mapcodec, protocol
 from robot_edge.recording import (
     KIND_LIVELINESS,
     KIND_MAP,
+    KIND_MAP_HEADER,
     KIND_RAW,
     KIND_STATE,
+    MAP_ENCODING,
     Recorder,
     RecordingError,
     RecordingSummary,
@@ -192,14 +194,17 @@ def test_zenoh_session_is_recorded_completely_and_in_order(tmp_path: Path, zenoh
 
     recorded, summary = read_all(path)
     assert summary.complete and summary.error is None
-    data = [(m.key, m.payload()) for m in recorded if m.key != probe and m.kind != KIND_LIVELINESS]
+    data = [(m.key, m.payload()) for m in recorded if m.key != probe and m.on_wire]
     assert data == [(k, p) for _, k, p in messages] + [(keys.state(ROBOT), garbage)]
-    assert [m.kind for m in recorded if m.payload() == garbage] == [KIND_RAW]
+    assert [m.kind for m in recorded if m.on_wire and m.payload() == garbage] == [KIND_RAW]
     alive = [m.json()["alive"] for m in recorded if m.kind == KIND_LIVELINESS]
     assert alive == [True, False]
     times = [m.log_time for m in recorded]
     assert times == sorted(times)
     assert [m.sequence for m in recorded] == list(range(len(recorded)))
+    # every map is followed by its decoded header
+    maps = [i for i, m in enumerate(recorded) if m.kind == KIND_MAP]
+    assert maps and all(recorded[i + 1].kind == KIND_MAP_HEADER and recorded[i + 1].json()["header"] for i in maps)
     encodings = {m.key: m.encoding for m in recorded}
     assert encodings[keys.state(ROBOT)]  # the Zenoh encoding travels with the channel
 
@@ -214,16 +219,21 @@ def test_standard_mcap_reader_opens_the_file_with_schemas(tmp_path: Path) -> Non
         reader = make_reader(f)
         summary = reader.get_summary()
         assert summary is not None and summary.statistics is not None
-        assert summary.statistics.message_count == len(messages)
+        n_maps = sum(1 for _, k, _ in messages if k == keys.disparity(ROBOT))
+        assert summary.statistics.message_count == len(messages) + n_maps  # a header record per map
         topics = {c.topic for c in summary.channels.values()}
-        assert topics == {keys.intent(ROBOT), keys.state(ROBOT), keys.disparity(ROBOT), keys.sim_pose(ROBOT)}
+        assert topics == {keys.intent(ROBOT), keys.state(ROBOT), keys.disparity(ROBOT), keys.sim_pose(ROBOT),
+                          keys.disparity(ROBOT) + "#header"}
         for channel in summary.channels.values():
+            if channel.topic == keys.disparity(ROBOT):
+                assert channel.message_encoding == MAP_ENCODING and channel.schema_id == 0
+                continue
             assert channel.message_encoding == "json"
             schema = summary.schemas[channel.schema_id]
             assert schema.encoding == "jsonschema"
             json.loads(schema.data)
         n = sum(1 for _ in reader.iter_messages())
-    assert n == len(messages)
+    assert n == len(messages) + n_maps
 
 
 def _conforms(value: Any, schema: dict[str, Any]) -> bool:
@@ -252,11 +262,13 @@ def test_recorded_json_conforms_to_the_channel_schemas(tmp_path: Path) -> None:
     path = tmp_path / "run.mcap"
     record_directly(path, session_messages(seconds=0.5))
     schemas = {name: json.loads(data) for name, data in json_schemas().items()}
-    by_kind = {"intent": "tetra.Intent", "state": "tetra.RobotState", "map": "tetra.DisparityMap",
+    by_kind = {"intent": "tetra.Intent", "state": "tetra.RobotState", "map_header": "tetra.MapHeader",
                "msgpack": "tetra.Message"}
     recorded, _ = read_all(path)
-    assert {m.kind for m in recorded} == set(by_kind)
+    assert {m.kind for m in recorded} == {*by_kind, KIND_MAP}
     for m in recorded:
+        if m.kind == KIND_MAP:
+            continue
         assert _conforms(m.json(), schemas[by_kind[m.kind]]), (m.kind, m.json())
     # and the schema is not vacuous: a state with a wrong field type does not conform
     state = next(m.json() for m in recorded if m.kind == KIND_STATE)
@@ -267,17 +279,19 @@ def test_recorded_json_conforms_to_the_channel_schemas(tmp_path: Path) -> None:
 def test_map_header_is_decoded_and_payload_kept_exactly(tmp_path: Path) -> None:
     rng = np.random.default_rng(1)
     payload = map_payload(42, 12.5, rng)
-    kind, data = convert(KIND_MAP, payload)
-    obj = json.loads(data)
+    (kind, data), (header_kind, header_data) = convert(KIND_MAP, payload)
+    assert (kind, header_kind) == (KIND_MAP, KIND_MAP_HEADER)
+    obj = json.loads(header_data)
     header, _ = mapcodec.decode_map(payload)
     assert obj["header"]["sequence"] == header.sequence == 42
     assert obj["header"]["nearest_m"] == pytest.approx(header.nearest_m)
     assert obj["header"]["valid_fraction"] == pytest.approx(header.valid_fraction)
+    assert obj["size"] == len(payload)
     assert restore_payload(kind, data) == payload
     # a corrupt map keeps its bytes and says why its header was not read
     broken = payload[:-3] + bytes([payload[-3] ^ 0xFF]) + payload[-2:]
-    kind, data = convert(KIND_MAP, broken)
-    assert json.loads(data)["header"] is None and "CRC" in json.loads(data)["header_error"]
+    (kind, data), (_, header_data) = convert(KIND_MAP, broken)
+    assert json.loads(header_data)["header"] is None and "CRC" in json.loads(header_data)["header_error"]
     assert restore_payload(kind, data) == broken
 
 
@@ -287,7 +301,7 @@ def test_map_header_is_decoded_and_payload_kept_exactly(tmp_path: Path) -> None:
                                      msgpack.packb({"x": 1.5}, use_single_float=True)])
 def test_malformed_or_inexact_messages_are_kept_byte_for_byte(payload: bytes) -> None:
     for kind in ("state", "intent", "msgpack"):
-        written, data = convert(kind, payload)
+        [(written, data)] = convert(kind, payload)
         if written != KIND_RAW:
             # only a valid generic map may be written as JSON, and then it must restore exactly
             assert kind == "msgpack"
@@ -334,7 +348,8 @@ def test_full_disk_is_reported_never_raised_and_the_file_keeps_its_complete_chun
     path.write_bytes(bytes(disk.data))
     recorded, summary = read_all(path)
     assert not summary.complete and summary.messages > 0
-    assert [(m.key, m.payload()) for m in recorded] == [(k, p) for _, k, p in messages[: len(recorded)]]
+    wire = [(m.key, m.payload()) for m in recorded if m.on_wire]
+    assert wire == [(k, p) for _, k, p in messages[: len(wire)]]
 
 
 class _SlowDisk(io.RawIOBase):
@@ -378,7 +393,7 @@ def test_a_stalled_disk_fills_the_bounded_queue_then_drops_and_counts(tmp_path: 
     recorded, summary = read_all(path)
     assert summary.complete
     kept = [messages[0][1:]] + [m[1:] for m, ok in zip(messages[1:], results, strict=True) if ok]
-    assert [(m.key, m.payload()) for m in recorded] == kept
+    assert [(m.key, m.payload()) for m in recorded if m.on_wire] == kept
 
 
 def _chunk_ends(path: Path) -> list[tuple[int, int]]:
@@ -451,8 +466,9 @@ time.sleep(60)
     recorded, summary = read_all(path)
     assert not summary.complete
     messages = session_messages(seconds=1.0)
-    assert len(recorded) == written == len(messages)
-    assert [(m.key, m.payload()) for m in recorded] == [(k, p) for _, k, p in messages]
+    wire = [(m.key, m.payload()) for m in recorded if m.on_wire]
+    assert len(wire) == written == len(messages)
+    assert wire == [(k, p) for _, k, p in messages]
 
 
 def test_refuses_to_overwrite_and_rejects_bad_options(tmp_path: Path) -> None:

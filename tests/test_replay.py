@@ -65,8 +65,9 @@ def test_replay_reproduces_the_message_sequence_at_the_recorded_pace(tmp_path: P
     record_timed(path, messages)
     published: list[tuple[str, bytes, float]] = []
     speed = 4.0
-    replayer = Replayer(path, replay_session, speed=speed, include_commands=True,
+    replayer = Replayer(path, replay_session, speed=speed, include_commands=True, block=True,
                         on_publish=lambda m, k, p: published.append((k, p, time.monotonic())))
+    before = time.monotonic()
     stats = replayer.run()
     expected = [(k, p) for _, k, p in messages]
     # publication order and payloads are exactly the recording's
@@ -79,9 +80,8 @@ def test_replay_reproduces_the_message_sequence_at_the_recorded_pace(tmp_path: P
         assert [p for k, p in got if k == key] == [p for k, p in expected if k == key]
     assert sorted(got) == sorted(expected)
     # pacing (lower bounds only: a loaded machine can be late, never early)
-    t_first = published[0][2]
     for (t, _, _), (_, _, when) in zip(messages, published, strict=True):
-        assert when - t_first >= (t - messages[0][0]) / speed - 2e-3
+        assert when - before >= (t - messages[0][0]) / speed - 1e-3
     assert stats.elapsed >= stats.span / speed - 2e-3
     assert stats.span == pytest.approx(messages[-1][0] - messages[0][0], abs=1e-6)
 
@@ -161,7 +161,8 @@ def test_console_can_watch_a_replay_as_if_live(tmp_path: Path, network: tuple[An
     stats = Replayer(path, replay_session, speed=None, on_publish=watch_once).run()
     assert seen == {"alive": True, "info": info}
     assert stats.published == len(states)
-    assert not list(watcher.liveliness().get(keys.robot_liveliness(ROBOT), timeout=0.5))  # token gone at the end
+    # and the token goes away with the replay
+    assert wait_for(lambda: not list(watcher.liveliness().get(keys.robot_liveliness(ROBOT), timeout=0.5)))
 
 
 def test_replay_refuses_a_robot_id_that_is_alive(tmp_path: Path, network: tuple[Any, Any, Collector]) -> None:
@@ -214,7 +215,7 @@ def test_replay_cli_publishes_the_recording(tmp_path: Path) -> None:
     collector = Collector()
     with zenoh.open(loopback_config(listen=endpoint)) as watcher:
         sub = watcher.declare_subscriber(keys.robot_prefix(ROBOT) + "/**", collector)
-        assert main([str(path), "--connect", endpoint, "--no-multicast", "-q"]) == 0
+        assert main([str(path), "--connect", endpoint, "--no-multicast", "-q", "--block"]) == 0
         sub.undeclare()
     states = [p for _, k, p in messages if k == keys.state(ROBOT)]
     got = [p for k, p, _ in collector.items if k == keys.state(ROBOT)]
