@@ -78,7 +78,7 @@ def test_straight_tips_match_the_kinematics_for_another_geometry() -> None:
 # --- the arc discretisation ------------------------------------------------------------------------
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(st.floats(-math.pi, math.pi), st.floats(0.0, PHI_MAX), st.integers(2, 16))
 def test_hinge_pair_turns_the_link_axis_onto_the_arc(theta: float, phi: float, links: int) -> None:
     ax, ay = hinge_angles(theta, phi, links)
@@ -106,7 +106,7 @@ def _posed_tip(model: object, lay: object, theta: float, phi: float) -> np.ndarr
 _KIN_MODEL = compile_model(ROBOT, SimConfig(), build_world("carpet"), fixed_base=True)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True)
 @given(st.floats(-math.pi, math.pi), st.floats(0.0, 1.6))
 def test_chain_tip_follows_eq4_to_the_discretisation_bound(theta: float, phi: float) -> None:
     model, lay = _KIN_MODEL
@@ -143,9 +143,9 @@ def test_limb_held_in_air_matches_eq4_under_gravity(hung: Simulation, theta: flo
     tips = hung.tips_in_limb_frames()
     expected = centre_line_point(th, ph, 1.0, ROBOT.module.length)
     err = np.linalg.norm(tips - expected, axis=1)
-    # Measured about 0.2-0.5 mm for the vertical Limb1 and 1.2-1.4 mm for the ground limbs, which hang
-    # sideways and sag under their own 0.15 kg: 3 mm is 1.25 % of the limb length.
-    assert np.all(err < 3e-3), err
+    # Measured at most 0.2 mm for the vertical Limb1 and 0.6 mm for the ground limbs, which hang sideways and
+    # sag under their own 0.15 kg: 1.5 mm is 0.6 % of the limb length.
+    assert np.all(err < 1.5e-3), err
 
 
 def test_clipped_pressures_bend_as_the_backbone_projection_says(hung: Simulation) -> None:
@@ -189,8 +189,8 @@ def test_standing_robot_carries_its_weight_with_little_sag() -> None:
     pose = sim.pose()
     rigid = -float(tip_positions(ROBOT, np.zeros(4), np.zeros(4))[:, 2].min()) + ROBOT.module.diameter / 2
     sag = rigid - pose.position[2]
-    # Contact penetration (~1.5 mm) plus hinge compliance: the hub stands within 6 mm of a rigid robot's.
-    assert 0.0 < sag < 6e-3, sag
+    # Measured 2.9 mm: 1.4 mm of soft-contact penetration plus 1.5 mm of hinge compliance.
+    assert 0.0 < sag < 4e-3, sag
     assert sim.tip_contacts()[1:].all() and not sim.tip_contacts()[0]
     assert pose.rotation[2, 2] > math.cos(math.radians(1.0))  # level
     assert np.linalg.norm(sim.data.qvel[:6]) < 1e-3  # at rest
