@@ -219,6 +219,15 @@ class GaitOutput(NamedTuple):
         """True if any pressure was clipped to the regulator range."""
         return any(self.saturated)
 
+    @property
+    def at_rest(self) -> bool:
+        """True when the core is in rest mode with every limb straight: every PMA at the rest pressure.
+
+        (rho3 = rho4 = 0 alone does not say it: Limb2's turning radius or Limb1's CoG shift may still be
+        fading out.)
+        """
+        return self.mode is GaitMode.REST and not any(self.phi)
+
 
 # A mode's path for one role limb: (sense, offset) with theta = sense * 2 pi phase + offset, or None
 # when the mode leaves that limb straight.

@@ -428,11 +428,19 @@ def test_radii_slew_at_rho_rate() -> None:
 
 def test_back_to_rest_exactly() -> None:
     """A centred stick brings every PMA back to exactly the rest pressure (radii and weights reach their
-    targets exactly, not asymptotically)."""
+    targets exactly, not asymptotically); ``at_rest`` says so only once every limb is straight."""
     core = GaitCore(CFG)
-    state, _ = settle(core, GaitCommand(0.05, 0.1, cog_shift="on"))
-    _, out = settle(core, GaitCommand(), seconds=1.0, state=state)
-    assert out.pressures == rest_pressures(CFG) and out.mode is GaitMode.REST and out.cog_shift == 0.0
+    for moving in (GaitCommand(0.05, 0.1, cog_shift="on"), GaitCommand(-0.1, 0.0), GaitCommand(manoeuvre="lift")):
+        state, out = settle(core, moving)
+        assert not out.at_rest
+        flags = []
+        for _ in range(100):
+            state, out = core.step(state, GaitCommand(), 0.01)
+            assert out.at_rest == (out.pressures == rest_pressures(CFG))
+            flags.append(out.at_rest)
+        assert flags[-1] and not flags[0]
+        assert flags == sorted(flags)  # once at rest, it stays at rest
+        assert out.mode is GaitMode.REST and out.cog_shift == 0.0
 
 
 @settings(max_examples=50)
