@@ -176,7 +176,7 @@ def test_thread_runs_survives_camera_errors_and_stops(scene):
     worker = VisionWorker(camera, {"read_timeout": 0.05}, out.append)
     worker.start()
     deadline = time.monotonic() + 30
-    while len(out) < 5 and time.monotonic() < deadline:
+    while (len(out) < 5 or worker.status()["stalls"] < 1) and time.monotonic() < deadline:
         time.sleep(0.01)
     worker.stop()
     assert not worker.running

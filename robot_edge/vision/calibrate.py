@@ -434,6 +434,9 @@ def _live(args: argparse.Namespace) -> CalibrationReport:
             lefts, rights, size = collect_live(camera, args.board, min_views=args.min_views,
                                                max_views=args.max_views, timeout=args.timeout,
                                                views_dir=args.views_dir)  # fmt: skip
+        camera_status = camera.status()
     except CameraError as exc:
         raise CalibrationFailed(str(exc)) from exc
+    if len(lefts) < 3 and camera_status.get("last_error"):
+        raise CalibrationFailed(f"only {len(lefts)} views taken; the camera says: {camera_status['last_error']}")
     return calibrate_stereo(lefts, rights, size, args.board, args.square, alpha=args.alpha)
