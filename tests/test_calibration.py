@@ -317,3 +317,11 @@ def test_command_usage_errors(tmp_path, capsys):
 def test_board_points_are_in_metres():
     pts = board_points(BOARD, 0.025)
     assert pts.shape == (54, 3) and pts[1, 0] == pytest.approx(0.025) and pts[9, 1] == pytest.approx(0.025)
+
+
+def test_tetra_cli_dispatches_calibrate(capsys):
+    from tetra.cli import main as tetra_main
+
+    with pytest.raises(SystemExit) as exc:
+        tetra_main(["calibrate", "--help"])
+    assert exc.value.code == 0 and "--pairs" in capsys.readouterr().out

@@ -48,6 +48,10 @@ _HISTORY = 240
 """Frames of history behind the medians in the status (4 s at 60 fps)."""
 
 
+_MAX_SIZES = 4
+"""Eye sizes whose rectification maps are kept at once."""
+
+
 class FrameRejected(ValueError):
     """A frame the pipeline cannot use (corrupt, wrong type, too small). Counted, never fatal."""
 
@@ -314,6 +318,8 @@ class VisionWorker:
         entry = self._rectifiers.get(key)
         if entry is None:
             entry = self._build_rectifier(width, height)
+            if len(self._rectifiers) >= _MAX_SIZES:  # a camera that changes size every frame must not grow this
+                self._rectifiers.pop(next(iter(self._rectifiers)))
             self._rectifiers[key] = entry
             with self._lock:
                 self._calibration_source = entry[1]
