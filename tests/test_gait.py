@@ -34,6 +34,7 @@ from common.gait import (
     tip_circle,
     tip_circle_as_printed,
 )
+from common.kinematics.mass import centre_of_gravity, limb_centroids
 from common.kinematics.module import (
     G_MAX,
     PHI_MAX,
@@ -483,6 +484,26 @@ def test_cog_shift_leans_towards_the_direction_of_travel(sy: float, cog: str, si
     _, out = settle(GaitCore(CFG), GaitCommand(0.0, sy, cog_shift=cog))  # type: ignore[arg-type]
     assert out.cog_shift == 1.0
     assert limb1_tip_x(out) == pytest.approx(sign * CFG.gait.cog_shift_reach, abs=1e-12)
+
+
+@pytest.mark.parametrize(("sy", "sign"), [(0.1, 1.0), (-0.1, -1.0)])
+def test_cog_shift_moves_the_centre_of_gravity_towards_travel(sy: float, sign: float) -> None:
+    """Sec. IV-D: bending Limb1 shifts the robot's CoG towards the direction of travel. Oracle:
+    common.kinematics.mass.centre_of_gravity of the commanded limb shapes over one cycle, with the
+    shift on and off: the ground limbs move identically, so the whole difference is Limb1's centroid
+    moving by its arc's centroid offset, weighted by m_module / m_total."""
+    n = 50
+    on = one_cycle(GaitCore(CFG), GaitCommand(0.0, sy, cog_shift="on"), n)
+    off = one_cycle(GaitCore(CFG), GaitCommand(0.0, sy, cog_shift="off"), n)
+    cog_on = np.array([centre_of_gravity(CFG, np.array(o.theta), np.array(o.phi)) for o in on])
+    cog_off = np.array([centre_of_gravity(CFG, np.array(o.theta), np.array(o.phi)) for o in off])
+    shift = cog_on - cog_off
+    np.testing.assert_allclose(shift, np.broadcast_to(shift[0], shift.shape), atol=1e-12)  # constant
+    assert sign * shift[0, 0] > 0.004  # m (4.7 mm: a 0.15 kg limb of a 0.65 kg robot, tip 60 mm over)
+    assert abs(shift[0, 1]) < 1e-12
+    centroid = limb_centroids(CFG, np.array(on[0].theta), np.array(on[0].phi))[0]
+    straight = limb_centroids(CFG, np.zeros(4), np.zeros(4))[0]
+    np.testing.assert_allclose(shift[0], (centroid - straight) * CFG.module.mass / CFG.body.total_mass, atol=1e-12)
 
 
 @pytest.mark.parametrize("command", [GaitCommand(0.0, 0.12, cog_shift="off"), GaitCommand(0.1, 0.0, cog_shift="on"),
