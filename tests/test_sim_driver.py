@@ -167,3 +167,40 @@ def test_sim_camera_through_the_factory_delivers_frames_as_simulated_time_passes
 def test_sim_camera_rejects_unknown_keys() -> None:
     with pytest.raises(CameraError, match="unknown key"):
         open_camera({"driver": "sim", "fov": 50}, ROBOT, {})
+
+
+def test_vision_pipeline_runs_unchanged_on_the_sim_camera_and_measures_the_true_depth(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from common.mapcodec import decode_map, depth_m
+    from robot_edge.vision.pipeline import VisionWorker
+
+    sim = Simulation(ROBOT, SimConfig(world="obstacle_course"), threaded=False)
+    # Face obstacle1 (a 0.2 m crate at x = 0.55, y = 0.45) from 0.6 m away.
+    sim.place(-0.05, 0.45, 0.0)
+    sim.run_for(0.5)
+    shared: dict[str, object] = {SHARED_KEY: sim, "config_dir": tmp_path}
+    camera = open_camera({"driver": "sim", "calibration_file": "sim.yaml"}, ROBOT, shared)
+    messages: list[bytes] = []
+    with camera:
+        frame = camera.read(timeout=30.0)
+        assert frame is not None
+        worker = VisionWorker(camera, {"calibration": "sim.yaml"}, messages.append, base_dir=tmp_path)
+        assert worker.process(frame) is not None
+    status = worker.status()
+    assert status["calibration"] != "nominal"  # it loaded the simulated camera's file
+    header, disparity = decode_map(messages[0])
+    depth = depth_m(header, disparity)
+    renderer = StereoRenderer(sim)
+    try:
+        truth, _ = renderer.render_depth()
+    finally:
+        renderer.close()
+    # Compare every valid map pixel with the true depth at the same place (the map may be downsampled).
+    h, w = depth.shape
+    ys = ((np.arange(h) + 0.5) * truth.shape[0] / h).astype(int)
+    xs = ((np.arange(w) + 0.5) * truth.shape[1] / w).astype(int)
+    expected = truth[np.ix_(ys, xs)]
+    ok = np.isfinite(depth) & (expected < 3.0)
+    assert ok.mean() > 0.2
+    assert (expected[ok] < 0.9).mean() > 0.1  # the crate is a good part of what it measured
+    assert np.median(np.abs(depth[ok] - expected[ok]) / expected[ok]) < 0.05
+    assert status["nearest"] is not None
