@@ -36,7 +36,7 @@ from common.config import RobotConfig
 from common.kinematics.module import PHI_MAX
 from common.kinematics.robot import LIMB_COUNT
 from robot_edge.sim.config import SimCameraConfig, SimConfig
-from robot_edge.sim.model import compile_model
+from robot_edge.sim.model import compile_model, quat_from_matrix, spawn_height
 from robot_edge.sim.worlds import World, build_world
 
 FloatArray = NDArray[np.float64]
@@ -416,8 +416,6 @@ class Simulation:
         lay = self.layout
         if lay.free_qpos < 0:
             raise ValueError("place: this simulation has a fixed base")
-        from robot_edge.sim.model import quat_from_matrix, spawn_height
-
         c, s = math.cos(yaw), math.sin(yaw)
         r = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) if rotation is None else np.asarray(rotation)
         with self.lock:
