@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import collections
 import json
+import os
 import resource
 import socket
 import statistics
@@ -74,6 +75,17 @@ def zenoh_conf(listen: str | None = None, connect: str | None = None) -> zenoh.C
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps([connect]))
     return conf
+
+
+def thread_cpu_s(native_id: int | None) -> float:
+    """CPU seconds (user + system) one thread of this process has used, from /proc (0 where unavailable)."""
+    if native_id is None:
+        return 0.0
+    try:
+        fields = Path(f"/proc/self/task/{native_id}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def pct(values: list[float], q: float) -> float:
@@ -137,9 +149,12 @@ def main() -> int:
         camera = ReplayCamera(folder.name, realtime=True, loop=True, fps=args.fps, preload=True)
         camera.connect()
         worker = pipeline.VisionWorker(camera, section, lambda b: pub.put(b))
+        load0 = os.getloadavg()[0]
         ru0, t0 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
         worker.start()
+        tid = worker._thread.native_id if worker._thread is not None else None
         time.sleep(args.seconds)
+        worker_cpu = thread_cpu_s(tid)
         worker.stop()
         wall = time.monotonic() - t0
         ru1 = resource.getrusage(resource.RUSAGE_SELF)
@@ -157,6 +172,7 @@ def main() -> int:
         sizes = list(w._bytes)
     status = w.status()
     cpu = (ru1.ru_utime - ru0.ru_utime + ru1.ru_stime - ru0.ru_stime) / wall
+    load1 = os.getloadavg()[0]
     published = status["published"]
     cam = camera.status()
     folder.cleanup()
@@ -174,7 +190,10 @@ def main() -> int:
     print()
     print(f"sustained: {published / wall:.1f} maps/s published over {wall:.1f} s ({published} maps); camera drops "
           f"{cam['drops']} of {cam['position']} frames ({100 * cam['drops'] / max(1, cam['position']):.2f} %)")
-    print(f"CPU: {100 * cpu:.1f} % of one core (whole process: pipeline, Zenoh both sides, console-side decode)")
+    print(f"CPU: vision worker thread {100 * worker_cpu / wall:.1f} % of one core; whole process {100 * cpu:.1f} % "
+          "(pipeline, camera, Zenoh both sides, console-side decode)")
+    print(f"machine: {os.cpu_count()} cores, 1-min load average {load0:.2f} at start, {load1:.2f} at end "
+          "(other processes compete for the cores when it exceeds about 1)")
     print(f"bytes per map: mean {np.mean(sizes):,.0f}, median {np.median(sizes):,.0f}, max {np.max(sizes):,.0f} "
           f"(raw 16-bit 153,600: {153600 / np.mean(sizes):.1f}x smaller)")  # fmt: skip
     print(f"console decode: median {statistics.median(decode_ms):.3f} ms, p99 {pct(decode_ms, 99):.3f} ms; "

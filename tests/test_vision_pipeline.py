@@ -142,10 +142,12 @@ def test_corrupt_frames_are_dropped_and_counted(scene):
     results = run(worker, [frame(b, i) for i, b in enumerate(bad)])
     assert results == [None] * len(bad)
     results.append(worker.process(Frame(image=None, capture_time=0.0, sequence=99, drops=0)))  # type: ignore[arg-type]
-    assert results[-1] is None
+    results.append(worker.process(Frame(image=good, capture_time=float("nan"), sequence=98, drops=0)))
+    results.append(worker.process(Frame(image=good, capture_time=1.0, sequence=-3, drops=0)))
+    assert results[-3:] == [None, None, None]
     assert worker.process(frame(good, 100)) is not None  # and the next good frame goes through
     status = worker.status()
-    assert status["bad_frames"] == len(bad) + 1 and status["frames"] == 1 and status["errors"] == 0
+    assert status["bad_frames"] == len(bad) + 3 and status["frames"] == 1 and status["errors"] == 0
 
 
 def test_grey_frames_and_other_sizes_work(scene):

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from common.mapcodec import FLAG_CALIBRATED, FLAG_FILLED, Nearest, encode_map
+from common.mapcodec import FLAG_CALIBRATED, FLAG_FILLED, MapCodecError, Nearest, encode_map
 from robot_edge.camera.base import Camera, Frame, split_stereo
 from robot_edge.vision.calibration import CalibrationError, StereoCalibration
 from robot_edge.vision.config import VisionConfig
@@ -47,6 +47,9 @@ STAGES = ("grab", "split", "rectify", "match", "depth", "encode", "publish")
 _HISTORY = 240
 """Frames of history behind the medians in the status (4 s at 60 fps)."""
 
+
+_LOG_EVERY = 10.0
+"""s. A repeated pipeline error is logged at most this often (it is always counted)."""
 
 _MAX_SIZES = 4
 """Eye sizes whose rectification maps are kept at once."""
@@ -107,6 +110,8 @@ class VisionWorker:
         self._valid_fraction: float | None = None
         self._last_sequence: int | None = None
         self._sequence_gaps = 0
+        self._logged_text = ""
+        self._logged_at = -math.inf
         self._load_calibration()
 
     # -- lifecycle -------------------------------------------------------------------------------------
@@ -209,14 +214,16 @@ class VisionWorker:
                 level=c.zstd_level,
             )  # fmt: skip
             t5 = time.perf_counter()
-        except FrameRejected as exc:
+        except (FrameRejected, MapCodecError) as exc:  # MapCodecError: the frame's metadata (sequence, time)
             with self._lock:
                 self._bad_frames += 1
-                self._last_error = f"frame {frame.sequence if isinstance(frame, Frame) else '?'} rejected: {exc}"
+                self._last_error = f"frame {getattr(frame, 'sequence', '?')} rejected: {exc}"
             return None
         except Exception as exc:
-            log.exception("vision pipeline failed on a frame")
-            self._error(f"pipeline: {type(exc).__name__}: {exc}")
+            text = f"pipeline: {type(exc).__name__}: {exc}"
+            if self._should_log(text):  # at 60 fps a persistent failure must not flood the log
+                log.exception("vision pipeline failed on a frame (repeats are logged every %.0f s)", _LOG_EVERY)
+            self._error(text)
             return None
         try:
             self._publish(message)
@@ -345,6 +352,13 @@ class VisionWorker:
             sensor_width_mm=c.nominal_sensor_width_mm,
         )  # fmt: skip
         return Rectifier(nominal), "nominal", False
+
+    def _should_log(self, text: str) -> bool:
+        now = time.monotonic()
+        if text != self._logged_text or now - self._logged_at >= _LOG_EVERY:
+            self._logged_text, self._logged_at = text, now
+            return True
+        return False
 
     def _warn(self, message: str) -> None:
         log.warning("vision: %s", message)
