@@ -36,9 +36,10 @@ from robot_edge.service import EdgeService
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def latency(rate: float, seconds: float, realtime: int) -> dict[str, Any]:
+def latency(rate: float, seconds: float, realtime: int, process_priority: int) -> dict[str, Any]:
     port = free_port()
-    service = EdgeService(edge_config(port, rate, seconds, realtime_priority=realtime))
+    service = EdgeService(edge_config(port, rate, seconds, realtime_priority=realtime,
+                                      process_priority=process_priority))
     service.start()
     loop = service.loop
     assert loop is not None
@@ -97,12 +98,15 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--rate", type=float, nargs="+", default=[100.0, 500.0])
     parser.add_argument("--realtime", type=int, default=0, help="SCHED_FIFO priority of the control thread")
+    parser.add_argument("--process-priority", type=int, default=0,
+                        help="SCHED_FIFO priority of the edge's other threads (0: off)")
     args = parser.parse_args()
-    print(f"# command latency, console put -> regulator write, 50 Hz intents, SCHED_FIFO {args.realtime or 'off'}")
+    print(f"# command latency, console put -> regulator write, 50 Hz intents, SCHED_FIFO control "
+          f"{args.realtime or 'off'}, other threads {args.process_priority or 'off'}")
     print("| control rate (Hz) | intents | p50 (ms) | p99 (ms) | max (ms) | goal p99 (ms) |")
     print("| --- | --- | --- | --- | --- | --- |")
     for rate in args.rate:
-        r = latency(rate, args.seconds, args.realtime)
+        r = latency(rate, args.seconds, args.realtime, args.process_priority)
         print(f"| {rate:.0f} | {r['n']} | {r['p50_ms']:.2f} | {r['p99_ms']:.2f} | {r['max_ms']:.2f} | "
               f"{r['goal_ms']:.1f} |")
     print(f"\npeak RSS of `tetra edge` (lag regulators, no camera, driven {args.seconds:g} s): "

@@ -230,14 +230,16 @@ def main() -> int:
                         help="edge.realtime_priority: SCHED_FIFO priority of the control thread (0: normal)")
     parser.add_argument("--console", type=int, default=None, help=argparse.SUPPRESS)  # child mode: the console
     parser.add_argument("--intent-rate", type=float, default=50.0, help=argparse.SUPPRESS)
+    parser.add_argument("--process-priority", type=int, default=0,
+                        help="edge.process_priority: SCHED_FIFO priority of the edge's other threads (0: off)")
     args = parser.parse_args()
     if args.console is not None:
         return console_main(args.console, args.seconds, args.intent_rate)
-    edge: dict[str, Any] = {"realtime_priority": args.realtime}
+    edge: dict[str, Any] = {"realtime_priority": args.realtime, "process_priority": args.process_priority}
     if args.spin_margin is not None:
         edge["spin_margin"] = args.spin_margin
     print(f"# control-loop jitter, load={args.load}, {args.seconds:g} s per rate, 50 Hz intents over Zenoh, "
-          f"SCHED_FIFO {args.realtime or 'off'}")
+          f"SCHED_FIFO control {args.realtime or 'off'}, other threads {args.process_priority or 'off'}")
     print("| rate (Hz) | ticks | period error p50 (us) | p99 (us) | max (us) | overruns (%) | tick work p99 (us) |"
           " vision fps |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")

@@ -71,6 +71,10 @@ class EdgeSettings:
     before the control thread gets it back (CPython's default 5 ms would be a 5 ms jitter)."""
     realtime_priority: int = 0
     """SCHED_FIFO priority (1-99) for the control thread; 0 keeps the normal scheduler."""
+    process_priority: int = 0
+    """SCHED_FIFO priority (1-98, below realtime_priority) for every other thread of the edge process
+    (vision, Zenoh, state publisher), so that none of them is preempted by another process while it holds
+    the GIL the control thread is waiting for (robot_edge.pacing.set_process_realtime); 0 = off."""
     cpu_affinity: tuple[int, ...] = ()
     """CPUs to pin the control thread to; empty = no pinning."""
 
@@ -87,6 +91,7 @@ class EdgeSettings:
         check_range("edge.spin_margin", self.spin_margin, 0.0, 0.01)
         check_range("edge.switch_interval", self.switch_interval, 1e-5, 0.1)
         _check_int("edge.realtime_priority", self.realtime_priority, 0, 99)
+        _check_int("edge.process_priority", self.process_priority, 0, max(0, self.realtime_priority - 1))
         for i, cpu in enumerate(self.cpu_affinity):
             _check_int(f"edge.cpu_affinity[{i}]", cpu, 0, 4095)
 

@@ -61,6 +61,33 @@ def set_realtime(priority: int, cpus: tuple[int, ...] = ()) -> list[str]:
     return problems
 
 
+def set_process_realtime(priority: int, exclude: set[int]) -> list[str]:
+    """Put every thread of this process except ``exclude`` (native ids) under SCHED_FIFO ``priority``.
+
+    Why: the control thread needs the GIL after each sleep. If the thread holding it (vision, a Zenoh
+    callback, the state publisher) is a normal-priority thread that the OS has preempted for another
+    process, the control thread waits for that process's time slice: priority inversion through the GIL.
+    With every edge thread real-time (below the control thread), a GIL holder is never preempted by an
+    ordinary process and hands the GIL over within ``sys.getswitchinterval()``. Linux's RT throttling
+    (sched_rt_runtime_us, 95 % by default) still leaves the rest of the system some CPU. Returns problems in
+    words; never raises.
+    """
+    problems: list[str] = []
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError as exc:
+        return [f"cannot list the process's threads ({exc})"]
+    for tid in tids:
+        if tid in exclude:
+            continue
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, AttributeError) as exc:
+            problems.append(f"SCHED_FIFO {priority} for the edge's other threads refused ({exc})")
+            break
+    return problems
+
+
 @dataclass(frozen=True, slots=True)
 class TickTiming:
     """What :meth:`Pacer.wait` reports about the tick that starts now."""

@@ -43,6 +43,7 @@ from common.protocol import (
 )
 from robot_edge.config import EdgeConfig
 from robot_edge.control_loop import ControlLoop, Inbox
+from robot_edge.pacing import set_process_realtime
 from robot_edge.regulators.base import RegulatorDriver, RegulatorError
 from robot_edge.regulators.factory import open_regulator
 from robot_edge.safety import RejectCounters, SequenceGate
@@ -140,6 +141,9 @@ class EdgeService:
             self.publisher.start()
             self._thread = threading.Thread(target=self._run_loop, name="tetra-control", daemon=True)
             self._thread.start()
+            if cfg.edge.process_priority > 0 and self._thread.native_id is not None:
+                for problem in set_process_realtime(cfg.edge.process_priority, {self._thread.native_id}):
+                    self.loop.errors.add(problem)
             self.started = True
             log.info(
                 "edge %s running: %s regulators, %.0f Hz control, watchdog %.3f s, camera %s",
