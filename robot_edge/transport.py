@@ -11,13 +11,15 @@ Keys come only from :mod:`common.keys`. What the edge declares:
   :class:`StatePublisher`'s own thread so that encoding never runs on the control thread;
 - publisher ``tetra/<id>/disparity`` (DROP, low priority: a congested link drops maps, never queues them);
 - queryables ``tetra/<id>/q/info`` and ``tetra/<id>/q/config``, answered from a small server thread
-  (the callback only queues the query, as the project's rule "never call Zenoh in a callback" wants).
+  (the callback only queues the query, as the project's rule "never call Zenoh in a callback" wants;
+  the thread sleeps on the queue, so it costs nothing between queries).
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import queue
 import threading
 import time
 from collections.abc import Callable
@@ -80,8 +82,7 @@ class EdgeTransport:
         self._declared: list[Any] = []
         self._state_pub: zenoh.Publisher | None = None
         self._disparity_pub: zenoh.Publisher | None = None
-        self._queries: list[Any] = []
-        self._query_stop = threading.Event()
+        self._pending_queries: queue.SimpleQueue[zenoh.Query | None] = queue.SimpleQueue()
         self._query_thread: threading.Thread | None = None
         self.callback_errors = 0
         self.disparity_sent = 0
@@ -129,9 +130,7 @@ class EdgeTransport:
             )
             self._declared.append(s.declare_subscriber(keys.intent(rid), self._on_intent))
             for key in self._replies:
-                q = s.declare_queryable(key, zenoh.handlers.FifoChannel(16))
-                self._queries.append(q)
-            self._declared.extend(self._queries)
+                self._declared.append(s.declare_queryable(key, self._on_query))
             liveliness = s.liveliness()
             self._declared.append(
                 liveliness.declare_subscriber(keys.console_liveliness_all(rid), self._on_console_liveliness,
@@ -144,22 +143,26 @@ class EdgeTransport:
         self._query_thread = threading.Thread(target=self._serve_queries, name="tetra-queries", daemon=True)
         self._query_thread.start()
 
+    def _on_query(self, query: zenoh.Query) -> None:
+        # Only queue it: the reply is a Zenoh call, made on the server thread.
+        if self._pending_queries.qsize() < 64:
+            self._pending_queries.put(query)
+        else:
+            query.drop()
+
     def _serve_queries(self) -> None:
-        while not self._query_stop.wait(0.01):
-            for queryable in self._queries:
-                try:
-                    query = queryable.try_recv()
-                except Exception:  # undeclared while closing
-                    return
-                if query is None:
-                    continue
-                try:
-                    key = str(queryable.key_expr)
+        while True:
+            query = self._pending_queries.get()
+            if query is None:  # close() asks us to stop
+                return
+            try:
+                key = str(query.key_expr)
+                if key in self._replies:
                     query.reply(key, self._replies[key], encoding=MSGPACK)
-                except Exception as exc:
-                    log.warning("query reply failed: %s", exc)
-                finally:
-                    query.drop()
+            except Exception as exc:
+                log.warning("query reply failed: %s", exc)
+            finally:
+                query.drop()
 
     def publish_state(self, payload: bytes) -> None:
         """Put one encoded state (never blocks: congestion control DROP)."""
@@ -182,14 +185,13 @@ class EdgeTransport:
 
     def close(self) -> None:
         """Undeclare everything (the robot's liveliness token goes with it) and close the session."""
-        self._query_stop.set()
         if self._query_thread is not None:
+            self._pending_queries.put(None)
             self._query_thread.join(timeout=1.0)
             self._query_thread = None
         self._state_pub = self._disparity_pub = None
         session, self.session = self.session, None
         declared, self._declared = self._declared, []
-        self._queries = []
         for entity in reversed(declared):
             try:
                 entity.undeclare()
