@@ -2,7 +2,7 @@
 
 The app is a thin view over a :class:`console.link.Link`: the link sends intents at a fixed rate from
 its own thread and keeps the newest state and map; the app polls it on two timers (maps at
-``map_poll_hz``, text panels at 10 Hz), so Zenoh never calls into Textual and a burst of maps never
+``console.map_fps``, default 40 Hz; text panels at 10 Hz), so Zenoh never calls into Textual and a burst of maps never
 queues up: only the newest is decoded and drawn. Key presses change the operator's levels
 (``console.controls.OperatorControls``) or push the keyboard stick; nothing here blocks.
 
@@ -71,7 +71,7 @@ class TetraConsole(App[int]):
         robot_id: str,
         settings: ConsoleConfig | None = None,
         robot_config: RobotConfig | None = None,
-        map_poll_hz: float = 60.0,
+        map_poll_hz: float | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         super().__init__()
@@ -79,7 +79,7 @@ class TetraConsole(App[int]):
         self.robot_id = robot_id
         self.settings = settings or ConsoleConfig()
         self.robot_config = robot_config or DEFAULT_CONFIG
-        self.map_poll_hz = map_poll_hz
+        self.map_poll_hz = map_poll_hz or self.settings.console.map_fps
         self.clock = clock
         self._drawn: deque[float] = deque(maxlen=256)
         self._configured_from_robot = False

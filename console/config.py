@@ -15,6 +15,7 @@ Example (every key shown with its default)::
     near_warning = 0.30      # m, nearest obstacle closer than this shows a warning
     max_range = 3.0          # m, far end of the depth colour scale
     colormap = "grey"        # "grey" (near = bright, paper Fig. 7) or "turbo"
+    map_fps = 40.0           # Hz, most maps drawn per second (the newest wins; the rest are skipped)
     take_control = true      # ask for the control lease at start (else watch until 't')
 
     [zenoh]
@@ -266,6 +267,10 @@ class ConsoleSettings:
     colormap: str = "grey"
     """"grey": near = bright, as in the paper's Fig. 7; "turbo": a perceptual colour map (near = red)."""
 
+    map_fps: float = 40.0
+    """Hz. How often the UI looks for a new map and draws it: at most this many maps are drawn per second
+    and only the newest is drawn, so a faster camera never builds a backlog. 40 keeps the depth view fluid
+    (the paper's camera gives 60) at well under half a core (bench/bench_console.py)."""
     take_control: bool = True
     """Ask for the control lease as soon as the robot is seen (the edge grants it only when it is free)."""
 
@@ -279,6 +284,7 @@ class ConsoleSettings:
         except ValueError as exc:
             raise ConsoleConfigError(f"console: {exc}") from None
         _number("console.rate_hz", self.rate_hz, 1.0, 1000.0)
+        _number("console.map_fps", self.map_fps, 1.0, 240.0)
         _number("console.near_warning", self.near_warning, 0.0, 100.0)
         _number("console.max_range", self.max_range, 0.1, 1000.0)
         _choice("console.colormap", self.colormap, COLORMAPS)

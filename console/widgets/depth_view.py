@@ -144,14 +144,15 @@ def layout_strips(
     pad_right = [Segment(" " * pad_right_n)] if pad_right_n else []
     blank = Strip([Segment(" " * cols)], cols)
     strips = [blank] * top
-    for row in pairs:
-        # runs of equal cells become one segment: the strip holds tens of segments, not hundreds
-        change = np.flatnonzero(np.diff(row)) + 1
-        starts = np.concatenate(([0], change))
-        ends = np.concatenate((change, [w]))
+    # runs of equal cells become one segment (tens per row, not hundreds); the run boundaries of all
+    # rows are found in one vectorised pass, leaving Python only one step per run
+    change = np.ones(pairs.shape, dtype=bool)
+    change[:, 1:] = pairs[:, 1:] != pairs[:, :-1]
+    blocks = [HALF_BLOCK * n for n in range(w + 1)]
+    for row, starts in zip(pairs.tolist(), (np.flatnonzero(c).tolist() for c in change), strict=True):
+        ends = [*starts[1:], w]
         segments = list(pad_left)
-        for s, e in zip(starts.tolist(), ends.tolist(), strict=True):
-            segments.append(Segment(HALF_BLOCK * (e - s), styles[int(row[s])]))
+        segments.extend([Segment(blocks[e - b], styles[row[b]]) for b, e in zip(starts, ends, strict=True)])
         segments.extend(pad_right)
         strips.append(Strip(segments, cols))
     strips.extend([blank] * (rows - len(strips)))

@@ -1,0 +1,179 @@
+"""Console benchmark: map updates drawn per second and the console's CPU share at 60 maps/s.
+
+Goal (issue 6): >= 30 drawn map updates per second using <= 50 % of one core while receiving 60 maps per
+second; the newest map always wins (no backlog: the age of each drawn map stays within a frame or two).
+
+A publisher *process* (this file with ``--publisher``) plays the robot: it holds the robot's liveliness
+token and publishes 320x240 disparity maps at 60 Hz (``common.mapcodec``, the edge's default codec; a
+block-matching-like map: ground plane, two obstacles, speckle holes and noise, different every frame) and
+a robot state at 20 Hz. This process runs the real console, ``TetraConsole`` with a ``ZenohLink`` over
+loopback, headless (Textual's test driver: the compositor renders every frame, the output is discarded),
+and measures with ``time.process_time`` (CPU of this whole process: UI thread, link sender at 50 Hz, Zenoh
+threads) over the window. The map age is draw time minus capture time (one host, one monotonic clock).
+
+Run:  .venv/bin/python bench/bench_console.py [--seconds 10] [--rate 60] [--size 120x40]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import socket
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+ROBOT = "benchbot"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def maps(count: int, seed: int = 0) -> list[np.ndarray]:
+    """``count`` different 240x320 fixed-point disparity maps (int16, 1/16 px) like StereoBM output."""
+    rng = np.random.default_rng(seed)
+    rows = np.arange(240, dtype=np.float32)[:, None]
+    out = []
+    for k in range(count):
+        d = np.broadcast_to(6.0 + 34.0 * np.clip((rows - 90) / 150, 0, 1), (240, 320)).copy()
+        x0 = 60 + (k * 3) % 120
+        d[70:170, x0 : x0 + 70] = 30.0 + 4.0 * np.sin(k / 10)
+        d[100:200, 230:300] = 18.0
+        d += rng.normal(0.0, 0.4, d.shape).astype(np.float32)
+        d16 = np.round(d * 16).astype(np.int16)
+        d16[:40] = -16  # sky / no texture
+        d16[rng.random(d.shape) < 0.12] = -16  # speckle holes
+        out.append(d16)
+    return out
+
+
+def publisher(port: int, rate: float, seconds: float) -> int:
+    import zenoh
+
+    from common import keys
+    from common.mapcodec import Nearest, encode_map
+    from common.protocol import GaitStatus, RobotState, SafetyStatus, encode_state
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("listen/endpoints", f'["tcp/127.0.0.1:{port}"]')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("scouting/gossip/enabled", "false")
+    frames = maps(64)
+    with zenoh.open(conf) as session:
+        token = session.liveliness().declare_token(keys.robot_liveliness(ROBOT))
+        map_pub = session.declare_publisher(keys.disparity(ROBOT), congestion_control=zenoh.CongestionControl.DROP)
+        state_pub = session.declare_publisher(keys.state(ROBOT))
+        start = time.monotonic()
+        period = 1.0 / rate
+        k = 0
+        while time.monotonic() - start < seconds:
+            now = time.monotonic()
+            map_pub.put(encode_map(frames[k % len(frames)], sequence=k, capture_time=now, focal_px=300.0,
+                                   baseline_m=0.06, min_disparity=0, num_disparities=64,
+                                   nearest=Nearest(0.4 + 0.3 * np.sin(k / 50), 160.0, 120.0)))
+            if k % max(1, round(rate / 20)) == 0:
+                state_pub.put(encode_state(RobotState(
+                    robot_id=ROBOT, seq=k, time=now, pressures=tuple(0.5 + 0.1 * i for i in range(12)),
+                    gait=GaitStatus(mode="forward", rho3=0.08, rho4=0.06, phase=(k / rate / 2.0) % 1.0),
+                    safety=SafetyStatus(state="running", watchdog_tripped=False, lease_holder=None),
+                )))  # fmt: skip
+            k += 1
+            delay = start + k * period - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        del token
+    return 0
+
+
+async def console(port: int, seconds: float, size: tuple[int, int]) -> dict[str, float]:
+    from common.config import JoystickConfig
+    from console.app import TetraConsole
+    from console.config import ZenohConfig
+    from console.controls import OperatorControls
+    from console.input.keyboard import KeyboardStick
+    from console.link import ZenohLink
+
+    link = ZenohLink(ROBOT, "bench", ZenohConfig(connect=(f"tcp/127.0.0.1:{port}",)), KeyboardStick(JoystickConfig()),
+                     controls=OperatorControls(want_control=False))
+    ages: list[float] = []
+    take = link.take_map
+
+    def timed_take():  # type: ignore[no-untyped-def]
+        frame = take()
+        if frame is not None:
+            ages.append(time.monotonic() - frame.header.capture_time)
+        return frame
+
+    link.take_map = timed_take  # type: ignore[method-assign]
+    app = TetraConsole(link, robot_id=ROBOT)
+    async with app.run_test(size=size):
+        deadline = time.monotonic() + 15.0
+        while app.maps_drawn < 10 and time.monotonic() < deadline:
+            await asyncio.sleep(0.05)
+        if app.maps_drawn < 10:
+            raise SystemExit("no maps arrived: is the publisher running?")
+        await asyncio.sleep(1.0)  # settle
+        ages.clear()
+        received0, drawn0, laid0 = link.status().counters["maps"], app.maps_drawn, app.depth.image.frames_drawn
+        wall0, cpu0 = time.monotonic(), time.process_time()
+        await asyncio.sleep(seconds)
+        wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
+        received, drawn = link.status().counters["maps"] - received0, app.maps_drawn - drawn0
+        laid = app.depth.image.frames_drawn - laid0
+        malformed = link.status().counters["map_malformed"]
+    ages_ms = sorted(a * 1000 for a in ages)
+    return {
+        "received_per_s": received / wall, "drawn_per_s": drawn / wall, "laid_out_per_s": laid / wall,
+        "cpu_share": cpu / wall, "age_p50_ms": statistics.median(ages_ms),
+        "age_p99_ms": ages_ms[min(len(ages_ms) - 1, int(0.99 * len(ages_ms)))], "age_max_ms": ages_ms[-1],
+        "malformed": float(malformed), "seconds": wall,
+    }  # fmt: skip
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--rate", type=float, default=60.0, help="maps per second published")
+    parser.add_argument("--size", default="120x40", help="terminal size COLSxROWS")
+    parser.add_argument("--publisher", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--port", type=int, default=0, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.publisher:
+        return publisher(args.port, args.rate, args.seconds)
+    cols, rows = (int(v) for v in args.size.split("x"))
+    port = free_port()
+    root = str(Path(__file__).resolve().parent.parent)
+    command = [sys.executable, __file__, "--publisher", "--port", str(port), "--rate", str(args.rate),
+               "--seconds", str(args.seconds + 20)]
+    proc = subprocess.Popen(command, env={**os.environ, "PYTHONPATH": root})
+    try:
+        time.sleep(1.0)
+        r = asyncio.run(console(port, args.seconds, (cols, rows)))
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+    print(f"console at {cols}x{rows}, {args.rate:.0f} maps/s published (320x240), {r['seconds']:.1f} s window")
+    print(f"  maps received      {r['received_per_s']:6.1f} /s")
+    print(f"  maps drawn         {r['drawn_per_s']:6.1f} /s   (goal >= 30)")
+    print(f"  console CPU        {100 * r['cpu_share']:6.1f} % of one core   (goal <= 50 %)")
+    print(f"  drawn map age      p50 {r['age_p50_ms']:.1f} ms, p99 {r['age_p99_ms']:.1f} ms, "
+          f"max {r['age_max_ms']:.1f} ms   (capture -> drawn; no backlog: stays within a frame or two)")
+    print(f"  malformed maps     {r['malformed']:.0f}")
+    print(f"reproduce: .venv/bin/python bench/bench_console.py --seconds {args.seconds:g} --rate {args.rate:g} "
+          f"--size {args.size}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
