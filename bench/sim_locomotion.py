@@ -3,7 +3,8 @@
 For each gait period (1.5, 2, 3 s), friction scale (0.75, 1, 1.25: floor and taped tips together) and limb
 stiffness scale (0.75, 1, 1.25), it runs each stick command for 20 simulated seconds through the gait core
 and the MuJoCo model, and prints the displacement along the starting heading, the lateral drift, the
-heading change, the forward speed and the largest body tilt. Then the CoG-shift comparison of a fast crawl.
+heading change, the forward speed and the largest body tilt. Then the CoG-shift comparison of a fast crawl
+and the forward speed against the stick.
 
     MUJOCO_GL=egl .venv/bin/python bench/sim_locomotion.py            # the full spread (~27 x 6 runs)
     MUJOCO_GL=egl .venv/bin/python bench/sim_locomotion.py --quick    # nominal point only
@@ -90,6 +91,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {policy} (friction x{friction:g}) | {t.forward * 1000:+.0f} | {math.degrees(t.max_tilt):.1f} | "
                   f"{math.degrees(t.mean_tilt):.1f} | {t.tipping_events} | {t.min_margin * 1000:.1f} | "
                   f"{t.mean_margin * 1000:.1f} |", flush=True)
+    print("\n## forward speed against stick (period 2 s, nominal friction and stiffness, 20 s)")
+    print("| sigma_y | forward mm | lateral mm | heading deg | v mm/s |")
+    print("|---|---|---|---|---|")
+    for sigma in (0.04, 0.068, 0.09, 0.105, 0.12):
+        t = trial(2.0, 1.0, 1.0, GaitCommand(sigma_y=sigma), args.seconds)
+        print(f"| {sigma:g} | {t.forward * 1000:+.0f} | {t.lateral * 1000:+.0f} | "
+              f"{math.degrees(t.heading_change):+.0f} | {t.forward_speed * 1000:+.1f} |", flush=True)
     print(f"\nwall time {time.perf_counter() - wall:.0f} s")
     print("reproduce: MUJOCO_GL=egl .venv/bin/python bench/sim_locomotion.py" + (" --quick" if args.quick else ""))
     return 0

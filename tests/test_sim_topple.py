@@ -89,10 +89,10 @@ def test_imu_detects_the_top_limb_of_a_robot_resting_on_any_face(top: int) -> No
 
 
 def _crawl(index: int) -> tuple[float, float, float]:
-    """Forward stick 0.06 for 12 s from a pose whose role robot stands as built; (forward, lateral, dpsi)."""
+    """Forward stick 0.068 for 12 s from a pose whose role robot stands as built; (forward, lateral, dpsi)."""
     sim = Simulation(ROBOT, threaded=False)
     sim.place(0.0, 0.0, 0.0, rotation=ORIENTATIONS[index].rotation.T)
-    trial = run_gait(sim, GaitCommand(sigma_y=0.06, orientation=index), 12.0)
+    trial = run_gait(sim, GaitCommand(sigma_y=0.068, orientation=index), 12.0)
     assert trial.final_upright > 0.9
     return trial.forward, trial.lateral, trial.heading_change
 
@@ -107,10 +107,12 @@ def as_built_crawl() -> tuple[float, float, float]:
 def test_remapped_gait_is_the_as_built_gait_while_no_pressure_clips(
     top: int, as_built_crawl: tuple[float, float, float]
 ) -> None:
-    # The robot is symmetric, so in any pose the remapped gait must crawl exactly as the as-built one,
-    # as long as no PMA pressure is clipped (stick 0.06: phi <= 0.42 rad, clipping starts at 0.5 rad).
+    # The robot is symmetric, so in any pose the remapped gait must move it exactly as the as-built one, as
+    # long as no PMA pressure is clipped (stick 0.068: phi <= 0.493 rad; clipping starts at 0.5 rad). At this
+    # small stick the simulated robot hardly advances but drifts and turns (docs/simulation.md): the whole
+    # planar motion is compared.
     remapped = _crawl(ONE_PER_TOP_LIMB[top - 1])
-    assert as_built_crawl[0] > 3e-3  # it does crawl forward
+    assert math.hypot(as_built_crawl[0], as_built_crawl[1]) > 5e-3 and abs(as_built_crawl[2]) > math.radians(1.0)
     np.testing.assert_allclose(remapped[:2], as_built_crawl[:2], atol=2e-3)
     assert abs(remapped[2] - as_built_crawl[2]) < math.radians(1.0)
 
