@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+import tomllib
 from collections import deque
 from collections.abc import Callable
 from pathlib import Path
@@ -157,7 +158,7 @@ class TetraConsole(App[int]):
             self.pressures.show(None, (1, 2, 3, 4), stale=True)
         else:
             self.pressures.show(state.pressures, state.gait.roles, stale=not fresh)
-        if not status.robot_alive:
+        if not status.robot_alive and self.depth.warning.has_map:
             self.depth.clear()
         self.set_class(not fresh, "-offline")
         self.set_class(state is not None and state.safety.estop_latched, "-estop")
@@ -285,20 +286,23 @@ def settings_from_args(args: argparse.Namespace) -> ConsoleConfig:
     return ConsoleConfig(console=c, zenoh=z, input=i)
 
 
+def load_robot_config(path: Path) -> RobotConfig:
+    """The robot part of a robot TOML (deploy/robot.*.toml): its [robot] table, or the robot tables
+    ([module] [pressure] [body] [gait] [joystick]) at the top level; the edge's own tables are ignored."""
+    with open(path, "rb") as f:
+        data = tomllib.load(f)
+    tables = ("module", "pressure", "body", "gait", "joystick")
+    return RobotConfig.from_mapping(data.get("robot", {k: data[k] for k in tables if k in data}))
+
+
 def main(argv: list[str]) -> int:
     """``tetra console --robot <id> [--connect <endpoint>]``: run the TUI until the operator quits."""
     args = build_parser().parse_args(argv)
     try:
         settings = settings_from_args(args)
         check_robot_id(settings.console.robot)
-        robot_config = DEFAULT_CONFIG
-        if args.robot_config:
-            import tomllib
-
-            with open(args.robot_config, "rb") as f:
-                data = tomllib.load(f)
-            robot_config = RobotConfig.from_mapping(data.get("robot", data))
-    except (ConsoleConfigError, ValueError, OSError) as exc:
+        robot_config = load_robot_config(args.robot_config) if args.robot_config else DEFAULT_CONFIG
+    except (ConsoleConfigError, ValueError, OSError, tomllib.TOMLDecodeError) as exc:
         print(f"tetra console: {exc}", file=sys.stderr)
         return 2
 

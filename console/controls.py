@@ -8,9 +8,11 @@ the operator's e-stop and the robot's orientation from the very next intent.
 Rules that need the robot's state (the newest ``RobotState``):
 
 - Orientation: until this console holds the control lease it follows the orientation the robot reports
-  (another console may have remapped it). Its own choice wins only while it holds the lease. Before the
-  first state arrives nothing is sent at all (:meth:`OperatorControls.ready`), so a console that starts
-  never remaps a toppled robot back to "as built".
+  (another console may have remapped it). Its own choice wins while it holds the lease, and also while
+  the lease is free after it held it last (an edge that restarted reports "as built" and a free lease:
+  the robot has not moved, so the console's remap stands and is sent with its "take"). Before the first
+  state arrives nothing is sent at all (:meth:`OperatorControls.ready`), so a console that starts never
+  remaps a toppled robot back to "as built".
 - Control: ``want_control`` asks for the lease ("take") until the state names this console as holder,
   then "keep"; giving it up sends "release" until the state shows someone else or nobody.
 - Reset: a rising edge of ``reset`` for ``RESET_INTENTS`` intents, sent with the e-stop released and the
@@ -59,6 +61,7 @@ class OperatorControls:
         self._adopted = False
         self._manoeuvre: str | None = None
         self._want_control = want_control
+        self._held_last = False  # this console was the last lease holder it saw
         self.sigma_limit = 0.12
         """Largest |sigma| sent: the robot's ``joystick.sigma_max`` once known (the edge rejects more)."""
 
@@ -131,9 +134,14 @@ class OperatorControls:
         with self._lock:
             holder = state.safety.lease_holder if state is not None else None
             mine = holder == console_id
-            if state is not None and (not mine or not self._adopted):
-                self._orientation = state.gait.orientation
-                self._adopted = True
+            if state is not None:
+                if mine:
+                    self._held_last = True
+                elif holder is not None or not self._want_control:
+                    self._held_last = False
+                if not self._adopted or not (mine or self._held_last):
+                    self._orientation = state.gait.orientation
+                    self._adopted = True
             # ask until granted / give up until gone; otherwise leave the lease alone
             control = ("keep" if mine else "take") if self._want_control else ("release" if mine else "keep")
             resetting = self._reset_left > 0

@@ -267,6 +267,20 @@ def test_command_line_overrides_the_file(tmp_path) -> None:  # type: ignore[no-u
     assert settings.input.kind == "replay" and settings.input.replay.path == "t.csv"
 
 
+def test_robot_config_comes_from_a_robot_toml(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from pathlib import Path
+
+    from console.app import load_robot_config
+
+    repo = Path(__file__).resolve().parent.parent
+    for name in ("robot.example.toml", "robot.sim.toml"):
+        assert load_robot_config(repo / "deploy" / name).joystick.sigma_max > 0
+    path = tmp_path / "r.toml"
+    path.write_text('robot_id = "x"\n[joystick]\ndead_zone = 0.02\n[edge]\ncontrol_rate = 50\n')
+    assert load_robot_config(path).joystick.dead_zone == 0.02
+    assert main(["--robot-config", str(tmp_path / "missing.toml")]) == 2
+
+
 def test_main_reports_bad_settings_without_a_traceback(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
     assert main(["--robot", "bad/id"]) == 2
     assert "robot id" in capsys.readouterr().err

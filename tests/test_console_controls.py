@@ -107,6 +107,19 @@ def test_orientation_follows_the_robot_until_this_console_holds_control() -> Non
     assert build(c, s=state(holder=ME, orientation=9)).orientation == 9
 
 
+def test_a_restarted_edge_gets_the_holders_orientation_back() -> None:
+    c = OperatorControls()
+    build(c, s=state(holder=ME, orientation=0))
+    c.set_orientation(7)
+    assert build(c, s=state(holder=ME, orientation=7)).orientation == 7
+    # the edge restarts: as built, lease free. The robot has not moved: keep 7 and take control with it
+    restarted = build(c, s=state(holder=None, orientation=0))
+    assert (restarted.orientation, restarted.control) == (7, "take")
+    # another console got the lease meanwhile and remapped: follow it
+    assert build(c, s=state(holder="other", orientation=3)).orientation == 3
+    assert build(c, s=state(holder=None, orientation=3)).orientation == 3
+
+
 def test_sigma_is_limited_to_the_robot_range() -> None:
     c = OperatorControls()
     c.sigma_limit = 0.05
