@@ -80,11 +80,10 @@ DEFAULT_QUEUE_BYTES: Final = 32 * 1024 * 1024
 """bytes. Bound of the callback -> writer queue (about 30 s of 60 maps/s at 15 kB)."""
 DEFAULT_QUEUE_ITEMS: Final = 20000
 """messages. Bound of the same queue in messages."""
-_BURST: Final = 0.0005
-"""s. The writer yields the GIL (a short real sleep) after this much continuous work, so a control
-thread that wakes up never waits a whole interpreter switch interval (5 ms) for it."""
 _YIELD: Final = 0.0001
-"""s. Length of that yield."""
+"""s. The writer sleeps this long between two queued messages: a real sleep releases the GIL and leaves
+it free, so a control thread that wakes up meanwhile takes it at once instead of waiting up to an
+interpreter switch interval. It bounds the writer to a few thousand messages per second (we need ~200)."""
 
 # Message kinds: how a channel's JSON turns back into wire bytes.
 KIND_INTENT: Final = "intent"
@@ -290,27 +289,65 @@ def convert(kind: str, payload: bytes) -> list[tuple[str, bytes]]:
     return [_convert_one(kind, payload)]
 
 
+_STATE_SHAPE: dict[str, type] = {}
+"""Top-level field -> type of a state's wire map (filled from common/protocol.py on first use)."""
+
+
+def _state_shape() -> dict[str, type]:
+    if not _STATE_SHAPE:
+        example = protocol.state_to_dict(protocol.RobotState(robot_id="r", seq=0, time=0.0, pressures=(0.0,) * 12,
+                                                             intent=protocol.IntentEcho(0, 0, 0.0, "c")))
+        _STATE_SHAPE.update({k: dict if isinstance(v, dict) else list if isinstance(v, list)
+                             else object for k, v in example.items()})  # fmt: skip
+    return _STATE_SHAPE
+
+
+def _check_state_shape(obj: dict[str, Any]) -> str | None:
+    """Why a state's wire map does not have the protocol's shape (fields, nested maps, 12 pressures), or None.
+
+    States are checked for shape only: the edge already validates every state it publishes
+    (protocol.encode_state decodes its own output), and the full decoder would cost the robot about a
+    third of the recorder's time. Intents, which come from outside, are validated in full.
+    """
+    shape = _state_shape()
+    if obj.get("schema") != protocol.SCHEMA_VERSION:
+        return f"schema = {obj.get('schema')!r}: expected {protocol.SCHEMA_VERSION}"
+    if set(obj) != set(shape):
+        return f"fields {sorted(set(obj) ^ set(shape))} differ from the protocol's"
+    for key, kind in shape.items():
+        value = obj[key]
+        if kind is not object and not isinstance(value, kind) and not (key == "intent" and value is None):
+            return f"{key}: expected a {kind.__name__}"
+    if len(obj["pressures"]) != protocol.PRESSURE_COUNT:
+        return f"pressures: {len(obj['pressures'])} items, expected {protocol.PRESSURE_COUNT}"
+    return None
+
+
 def _convert_one(kind: str, payload: bytes) -> tuple[str, bytes]:
-    try:
-        if kind == KIND_INTENT:
+    if kind == KIND_INTENT:
+        try:
             protocol.decode_intent(payload)
-        elif kind == KIND_STATE:
-            protocol.decode_state(payload)
-    except protocol.ProtocolError as exc:
-        return _raw(exc.reason.value, exc.detail, payload)
+        except protocol.ProtocolError as exc:
+            return _raw(exc.reason.value, exc.detail, payload)
     try:
-        obj = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+        obj = msgpack.unpackb(payload, raw=False, strict_map_key=True)
     except Exception as exc:  # msgpack raises several unrelated types; all mean "not msgpack"
         return _raw("undecodable", f"{type(exc).__name__}: {exc}", payload)
     if not isinstance(obj, dict):
         return _raw("not_a_map", f"top level is {type(obj).__name__}", payload)
+    if kind == KIND_STATE:
+        problem = _check_state_shape(obj)
+        if problem is not None:
+            return _raw("shape", problem, payload)
     try:
-        text = _dumps(obj)
-    except (TypeError, ValueError) as exc:  # bytes, NaN, non-string keys: JSON cannot carry them exactly
+        text = _dumps(obj)  # raises for bytes and NaN, which JSON cannot carry exactly
+    except (TypeError, ValueError) as exc:
         return _raw("not_json", str(exc), payload)
-    # The replay re-encodes the JSON; only rely on that if it gives back these very bytes.
-    if msgpack.packb(json.loads(text), use_bin_type=True) != payload:
-        return _raw("inexact", "msgpack re-encoding of the JSON differs from the wire bytes", payload)
+    # The replay msgpack-encodes the JSON again. For str keys and JSON-safe values the JSON round trip is
+    # exact, so the bytes come back iff msgpack's own re-encoding gives them back (it does not for, e.g.,
+    # float32 or non-minimal integers from another language's encoder).
+    if msgpack.packb(obj, use_bin_type=True) != payload:
+        return _raw("inexact", "msgpack re-encoding differs from the wire bytes", payload)
     return kind, text
 
 
@@ -516,6 +553,8 @@ class Recorder:
 
         Returns :meth:`status`. Safe to call twice and after a write error.
         """
+        with self._lock:
+            self._closing = True
         for sub in self._subscribers:
             try:
                 sub.undeclare()
@@ -550,6 +589,8 @@ class Recorder:
         if kind is None:
             kind = kind_of_key(key, self.robot_id)
         with self._lock:
+            if self._closing:  # a callback still in flight while close() undeclares: not part of the run
+                return False
             self.counters.received += 1
             if not self._accepting:
                 self.counters.dropped += 1
@@ -589,18 +630,17 @@ class Recorder:
                 self._record_queries()
             self._wake.wait(timeout=max(0.0, self._flush_interval - (time.monotonic() - last_flush)))
             self._wake.clear()
-            burst = time.perf_counter()
             while True:
                 with self._lock:
                     item = self._queue.popleft() if self._queue else None
                     if item is not None:
                         self._queued_bytes -= len(item[3])
+                    more = bool(self._queue)
                 if item is None:
                     break
                 self._write(item)
-                if time.perf_counter() - burst > _BURST:
+                if more:
                     time.sleep(_YIELD)
-                    burst = time.perf_counter()
             now = time.monotonic()
             if self._closing:
                 break

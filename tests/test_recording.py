@@ -308,6 +308,19 @@ def test_malformed_or_inexact_messages_are_kept_byte_for_byte(payload: bytes) ->
         assert restore_payload(written, data) == payload
 
 
+def test_states_of_the_wrong_shape_go_to_the_raw_channel() -> None:
+    good = next(p for _, k, p in session_messages(seconds=0.05) if k == keys.state(ROBOT))
+    [(kind, data)] = convert(KIND_STATE, good)
+    assert kind == KIND_STATE and json.loads(data) == msgpack.unpackb(good)
+    obj = msgpack.unpackb(good)
+    for broken in ({**obj, "extra": 1}, {k: v for k, v in obj.items() if k != "loop"}, {**obj, "gait": []},
+                   {**obj, "pressures": [0.5] * 11}, {**obj, "schema": 2}):
+        payload = msgpack.packb(broken, use_bin_type=True)
+        [(kind, data)] = convert(KIND_STATE, payload)
+        assert kind == KIND_RAW and json.loads(data)["reason"] == "shape"
+        assert restore_payload(kind, data) == payload
+
+
 class _FullDisk(io.RawIOBase):
     """A file that accepts ``capacity`` bytes and then fails every write with ENOSPC, like a full disk."""
 
