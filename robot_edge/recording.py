@@ -987,6 +987,32 @@ class Progress:
 
 
 # ---------------------------------------------------------------------------------------------------
+# the --record hook for the edge and the console
+
+
+def add_record_argument(parser: argparse.ArgumentParser) -> None:
+    """``--record FILE.mcap``: the option the edge and the console offer (see :func:`start_recording`)."""
+    parser.add_argument("--record", metavar="FILE.mcap", default=None,
+                        help="record every message of this robot to an MCAP file (tetra replay / tetra report)")
+
+
+def start_recording(path: str | os.PathLike[str] | None, robot_id: str, session: Any) -> Recorder | None:
+    """A started :class:`Recorder` on ``session``, or None if ``path`` is None or recording cannot start.
+
+    A recording that cannot start (file exists, no space, no ``mcap`` package) is logged as an error and
+    the caller runs on without it: recording must never stop a robot from running. Close the recorder
+    before the session (``recorder.close()``); ``recorder.error`` says if it stopped on its own.
+    """
+    if path is None:
+        return None
+    try:
+        return Recorder(path, robot_id).start(session)
+    except (RecordingError, ValueError) as exc:
+        log.error("not recording: %s", exc)
+        return None
+
+
+# ---------------------------------------------------------------------------------------------------
 # Zenoh configuration shared by tetra record and tetra replay
 
 

@@ -540,3 +540,68 @@ def test_record_cli_records_until_duration(tmp_path: Path) -> None:
     assert summary.complete and len(recorded) > 0
     assert summary.metadata["tetra.recording"]["command"].startswith("tetra record --robot")
     assert main(["--robot", ROBOT, "-o", str(path), "--duration", "1", "-q", "--no-multicast"]) == 2  # exists
+
+
+@pytest.mark.slow
+def test_a_real_edge_driven_over_loopback_is_recorded_through_the_record_hook(tmp_path: Path) -> None:
+    """The edge service in this process, the recorder on its session (the --record hook), a console peer."""
+    import zenoh
+
+    from robot_edge.config import EdgeConfig
+    from robot_edge.recording import start_recording
+    from robot_edge.service import EdgeService
+
+    robot = "edgerec"
+    port = free_port()
+    config = EdgeConfig.from_mapping({
+        "robot_id": robot,
+        "edge": {"control_rate": 100.0, "state_rate": 50.0, "watchdog": 0.3},
+        "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "multicast_scouting": False, "gossip_scouting": False},
+        "regulator": {"driver": "lag", "tau": 0.0},
+    })
+    path = tmp_path / "edge.mcap"
+    service = EdgeService(config)
+    service.start()
+    try:
+        assert service.transport is not None
+        recorder = start_recording(path, robot, service.transport.session)
+        assert recorder is not None
+        with zenoh.open(loopback_config(connect=f"tcp/127.0.0.1:{port}")) as console:
+            token = console.liveliness().declare_token(keys.console_liveliness(robot, "op"))
+            states: list[bytes] = []
+            sub = console.declare_subscriber(keys.state(robot), lambda s: states.append(s.payload.to_bytes()))
+            pub = console.declare_publisher(keys.intent(robot))
+            sent: list[bytes] = []
+            seq = 0
+
+            def send(**fields: Any) -> None:
+                nonlocal seq
+                payload = protocol.encode_intent(protocol.Intent(seq=seq, sent=time.time(), console_id="op", epoch=9,
+                                                                 **fields))
+                pub.put(payload)
+                sent.append(payload)
+                seq += 1
+                time.sleep(0.02)
+
+            assert wait_for(lambda: (send(control="take"), recorder.counters.by_kind.get("intent", 0) > 0)[1])
+            first = len(sent) - 1  # the first intent that reached the recorder; all later ones must be there
+            for _ in range(50):
+                send(sigma_y=0.1)
+            assert wait_for(lambda: any(protocol.decode_state(p).gait.rho3 > 0 for p in list(states)))
+            assert wait_for(lambda: recorder.counters.by_kind.get("intent", 0) >= len(sent) - first)
+            sub.undeclare()
+            token.undeclare()
+        status = recorder.close()
+    finally:
+        service.stop()
+    assert status["error"] is None and status["dropped"] == 0
+    recorded, summary = read_all(path)
+    assert summary.complete
+    assert "tetra.info" in summary.metadata and "tetra.config" in summary.metadata  # asked from the edge
+    intents = [m.payload() for m in recorded if m.kind == "intent"]
+    assert intents[-(len(sent) - first):] == sent[first:]
+    edge_states = [protocol.decode_state(m.payload()) for m in recorded if m.kind == KIND_STATE]
+    seqs = [st.seq for st in edge_states]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # the edge's own states: none missing
+    assert any(st.gait.rho3 > 0 for st in edge_states)
+    assert any(m.kind == KIND_LIVELINESS and m.key == keys.console_liveliness(robot, "op") for m in recorded)
