@@ -61,7 +61,7 @@ def publisher(port: int, rate: float, seconds: float) -> int:
     import zenoh
 
     from common import keys
-    from common.mapcodec import Nearest, encode_map
+    from common.mapcodec import FLAG_CALIBRATED, Nearest, encode_map
     from common.protocol import GaitStatus, RobotState, SafetyStatus, encode_state
 
     conf = zenoh.Config()
@@ -81,7 +81,7 @@ def publisher(port: int, rate: float, seconds: float) -> int:
             now = time.monotonic()
             map_pub.put(encode_map(frames[k % len(frames)], sequence=k, capture_time=now, focal_px=300.0,
                                    baseline_m=0.06, min_disparity=0, num_disparities=64,
-                                   nearest=Nearest(0.4 + 0.3 * np.sin(k / 50), 160.0, 120.0)))
+                                   nearest=Nearest(0.4 + 0.3 * np.sin(k / 50), 160.0, 120.0), flags=FLAG_CALIBRATED))
             if k % max(1, round(rate / 20)) == 0:
                 state_pub.put(encode_state(RobotState(
                     robot_id=ROBOT, seq=k, time=now, pressures=tuple(0.5 + 0.1 * i for i in range(12)),

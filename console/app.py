@@ -130,7 +130,8 @@ class TetraConsole(App[int]):
         frame = self.link.take_map()
         if frame is None:
             return
-        self.depth.show(DepthFrame(frame.depth, frame.nearest, frame.header.sequence))
+        h = frame.header
+        self.depth.show(DepthFrame(frame.depth, frame.nearest, h.sequence, h.valid_fraction, h.calibrated))
         self.maps_drawn += 1
         self._drawn.append(self.clock())
 

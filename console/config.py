@@ -348,7 +348,7 @@ def _build(cls: type[T], data: Mapping[str, Any], prefix: str) -> T:
         f = fields[name]
         nested = f.default_factory if f.default_factory is not dataclasses.MISSING else None
         if nested is not None and dataclasses.is_dataclass(nested):
-            kwargs[name] = _build(nested, value, f"{prefix}{name}.")  # type: ignore[arg-type]
+            kwargs[name] = _build(nested, value, f"{prefix}{name}.")
         elif isinstance(value, list):
             kwargs[name] = tuple(value)
         else:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from common.config import JoystickConfig
-from common.mapcodec import Nearest, decode_map, depth_m, encode_map
+from common.mapcodec import FLAG_CALIBRATED, Nearest, decode_map, depth_m, encode_map
 from common.protocol import GaitStatus, PoseStatus, RobotState, SafetyStatus
 from common.remap import ORIENTATIONS, orientation_for
 from console.app import TetraConsole, build_parser, main, settings_from_args
@@ -154,18 +154,28 @@ async def test_maps_are_drawn_and_a_near_obstacle_warns(rig: tuple[int, EdgeServ
     app = live_app(port)
     async with app.run_test(size=(120, 40)) as pilot:
         await settle(pilot, lambda: app.last_status is not None and app.last_status.robot_alive, "online")
-        assert edge.transport is not None
-        edge.transport.publish_disparity(synthetic_message(nearest=0.2))
-        await settle(pilot, lambda: app.maps_drawn >= 1, "a drawn map")
+        transport = edge.transport
+        assert transport is not None
+
+        async def publish_until_drawn(payload: bytes, count: int) -> None:
+            # maps go out with congestion control DROP, as the edge sends them: repeat until one is drawn
+            end = time.monotonic() + 10.0
+            while app.maps_drawn < count and time.monotonic() < end:
+                transport.publish_disparity(payload)
+                await pilot.pause(0.1)
+            assert app.maps_drawn >= count, "no map drawn"
+
+        await publish_until_drawn(synthetic_message(nearest=0.2), 1)
         assert "OBSTACLE 0.20 m" in str(app.depth.warning.render())
         assert app.depth.warning.has_class("-near")
-        edge.transport.publish_disparity(synthetic_message(nearest=1.4, seq=8))
-        await settle(pilot, lambda: app.maps_drawn >= 2, "the second map")
+        assert "map 7" in str(app.depth.border_subtitle) and "UNCALIBRATED" not in str(app.depth.border_subtitle)
+        await publish_until_drawn(synthetic_message(nearest=1.4, seq=8, calibrated=False), app.maps_drawn + 1)
         assert "1.40 m" in str(app.depth.warning.render()) and not app.depth.warning.has_class("-near")
+        assert "UNCALIBRATED" in str(app.depth.border_subtitle)
 
 
 # -- snapshots, against a scripted link with a frozen clock ----------------------------------------------
-def synthetic_message(nearest: float = 0.36, seq: int = 7) -> bytes:
+def synthetic_message(nearest: float = 0.36, seq: int = 7, calibrated: bool = True) -> bytes:
     """A 320x240 map: floor getting nearer towards the bottom, a box in the middle, no data at the top."""
     h, w = 240, 320
     rows = np.arange(h, dtype=np.float32)[:, None] * np.ones((1, w), np.float32)
@@ -174,7 +184,8 @@ def synthetic_message(nearest: float = 0.36, seq: int = 7) -> bytes:
     d16 = np.round(disparity * 16).astype(np.int16)
     d16[:24, :] = -16  # invalid
     return encode_map(d16, sequence=seq, capture_time=1.0, focal_px=300.0, baseline_m=0.06, min_disparity=0,
-                      num_disparities=64, nearest=Nearest(nearest, 160.0, 120.0))
+                      num_disparities=64, nearest=Nearest(nearest, 160.0, 120.0),
+                      flags=FLAG_CALIBRATED if calibrated else 0)
 
 
 def scripted_state(*, estop: bool = False, orientation: int = 0, suggested: int | None = None) -> RobotState:

@@ -208,10 +208,16 @@ def test_malformed_state_and_maps_are_dropped_and_counted(port: int, make_link: 
     good = encode_map(np.full((24, 32), 16 * 20, np.int16), sequence=3, capture_time=0.0, focal_px=300.0,
                       baseline_m=0.06, min_disparity=0, num_disparities=64, nearest=Nearest(0.9, 1.0, 1.0))
     with zenoh.open(conf) as session:
-        state_pub = session.declare_publisher(keys.state(ROBOT))
-        map_pub = session.declare_publisher(keys.disparity(ROBOT))
-        wait_until(lambda: link.status().session == "open", what="the link")
-        time.sleep(0.5)  # let the peers connect
+        block = zenoh.CongestionControl.BLOCK
+        state_pub = session.declare_publisher(keys.state(ROBOT), congestion_control=block)
+        map_pub = session.declare_publisher(keys.disparity(ROBOT), congestion_control=block)
+
+        def probe() -> bool:  # until the link's subscriptions have reached this peer
+            map_pub.put(good)
+            time.sleep(0.05)
+            return link.take_map() is not None
+
+        wait_until(probe, what="the link to subscribe")
         for garbage in (b"", b"\xc1", b"\x81\xa6schema\x02", good[:40]):
             state_pub.put(garbage)
             wait_until(lambda: link.status().counters["states"] > 0 and link._state_raw is None, what="absorb")
@@ -238,13 +244,26 @@ def test_newest_map_wins_without_backlog(port: int, make_link: Callable[..., Zen
     conf.insert_json5("listen/endpoints", f'["tcp/127.0.0.1:{port}"]')
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
+    def message(seq: int) -> bytes:
+        return encode_map(np.full((12, 16), 16 * (10 + seq % 50), np.int16), sequence=seq, capture_time=0.0,
+                          focal_px=300.0, baseline_m=0.06, min_disparity=0, num_disparities=64)
+
     with zenoh.open(conf) as session:
-        pub = session.declare_publisher(keys.disparity(ROBOT))
-        time.sleep(0.5)
+        # BLOCK: the test must know every map of the burst was delivered, so none can be dropped on the way
+        pub = session.declare_publisher(keys.disparity(ROBOT), congestion_control=zenoh.CongestionControl.BLOCK)
+
+        def probe() -> bool:  # until the link's subscription has reached this peer
+            pub.put(message(1000))
+            time.sleep(0.05)
+            return link.take_map() is not None
+
+        wait_until(probe, what="the link to subscribe")
+        time.sleep(0.2)
+        link.take_map()
+        before = link.status().counters["maps"]
         for seq in range(30):
-            pub.put(encode_map(np.full((12, 16), 16 * (10 + seq), np.int16), sequence=seq, capture_time=0.0,
-                               focal_px=300.0, baseline_m=0.06, min_disparity=0, num_disparities=64))
-        wait_until(lambda: link.status().counters["maps"] == 30, what="all maps received")
+            pub.put(message(seq))
+        wait_until(lambda: link.status().counters["maps"] == before + 30, what="all maps received")
         frame = link.take_map()
         assert frame is not None and frame.header.sequence == 29  # only the newest is decoded
         assert link.take_map() is None  # and nothing is queued behind it

@@ -41,6 +41,10 @@ class DepthFrame:
     """m. Nearest obstacle in the forward window, as the robot computed it (None = nothing valid)."""
     seq: int = 0
     """The map's sequence number."""
+    valid_fraction: float | None = None
+    """Fraction of the map's pixels with a disparity (None if unknown)."""
+    calibrated: bool = True
+    """False when the robot computed depth from the nominal f and B, not from a calibration."""
 
 
 def fit_size(image_shape: tuple[int, int], cols: int, rows: int) -> tuple[int, int]:
@@ -246,9 +250,15 @@ class DepthPanel(Vertical):
         yield self.legend
 
     def show(self, frame: DepthFrame) -> None:
-        """Draw a new map."""
+        """Draw a new map; the border says how much of it is valid and whether depth is calibrated."""
         self.image.update_map(frame)
         self.warning.show(frame.nearest)
+        subtitle = f"map {frame.seq}"
+        if frame.valid_fraction is not None:
+            subtitle += f" · {frame.valid_fraction:.0%} valid"
+        if not frame.calibrated:
+            subtitle += " · UNCALIBRATED: nominal f, B"
+        self.border_subtitle = subtitle
 
     def clear(self) -> None:
         """No map (robot offline)."""
