@@ -600,8 +600,13 @@ def test_a_real_edge_driven_over_loopback_is_recorded_through_the_record_hook(tm
     assert "tetra.info" in summary.metadata and "tetra.config" in summary.metadata  # asked from the edge
     intents = [m.payload() for m in recorded if m.kind == "intent"]
     assert intents[-(len(sent) - first):] == sent[first:]
-    edge_states = [protocol.decode_state(m.payload()) for m in recorded if m.kind == KIND_STATE]
-    seqs = [st.seq for st in edge_states]
-    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # the edge's own states: none missing
-    assert any(st.gait.rho3 > 0 for st in edge_states)
+    recorded_states = [m.payload() for m in recorded if m.kind == KIND_STATE]
+    # Every state the console received (it subscribed after the recorder started) is in the recording, in
+    # the same order. (The edge publishes the newest state only, so its seq numbers may skip.)
+    position = {p: i for i, p in enumerate(recorded_states)}
+    assert states and all(p in position for p in states)
+    assert [position[p] for p in states] == sorted(position[p] for p in states)
+    decoded = [protocol.decode_state(p) for p in recorded_states]
+    assert [st.seq for st in decoded] == sorted({st.seq for st in decoded})
+    assert any(st.gait.rho3 > 0 for st in decoded)
     assert any(m.kind == KIND_LIVELINESS and m.key == keys.console_liveliness(robot, "op") for m in recorded)
