@@ -297,3 +297,18 @@ def test_main_reports_bad_settings_without_a_traceback(tmp_path, capsys) -> None
     assert "robot id" in capsys.readouterr().err
     assert main(["--input", "replay"]) == 2  # replay without a track
     assert "track" in capsys.readouterr().err
+
+
+async def test_orientation_correction_manoeuvre_runs_and_space_stops_it(rig: tuple[int, EdgeService]) -> None:
+    port, _ = rig
+    app = live_app(port)
+    async with app.run_test(size=(120, 40)) as pilot:
+        await settle(pilot, lambda: holds(app), "control")
+        await pilot.press("o")
+        await pilot.press("r")  # correct right: the robot toppled to its left side (Fig. 8)
+        await settle(pilot, lambda: (s := robot(app)) is not None and s.gait.mode == "correct_right",
+                     "the correction manoeuvre")
+        assert "manoeuvre correct_right" in panel_text(app, "#robot")
+        await pilot.press("space")
+        await settle(pilot, lambda: (s := robot(app)) is not None and s.gait.mode != "correct_right",
+                     "the manoeuvre to stop")

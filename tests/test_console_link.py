@@ -273,3 +273,22 @@ def status_text(status: LinkStatus) -> str:
     """(for the app tests) a compact description used in assertion messages."""
     s = status.state
     return f"alive={status.robot_alive} state={None if s is None else (s.gait.mode, s.safety.lease_holder)}"
+
+
+@pytest.mark.slow
+def test_one_console_drives_the_other_watches_until_control_is_released(
+    edge: EdgeService, make_link: Callable[..., ZenohLink]
+) -> None:
+    first = make_link(ScriptedStick(), console_id="op1")
+    wait_until(lambda: holds(first), what="the first console's lease")
+    second_stick = ScriptedStick()
+    second_stick.value = StickSample(0.0, 0.1)
+    second = make_link(second_stick, console_id="op2")
+    time.sleep(0.5)
+    st = second.status()
+    assert st.state is not None and st.state.safety.lease_holder == "op1" and not st.holds_control
+    assert st.state.gait.rho3 == 0.0  # the watcher's stick does not drive
+    first.controls.set_want_control(False)
+    wait_until(lambda: holds(second), what="the second console to take over")
+    wait_until(lambda: (s := state_of(second)) is not None and s.gait.rho3 > 0.05, what="the new holder driving")
+    assert not holds(first)
