@@ -103,6 +103,8 @@ class LinkStatus:
     """state_malformed, map_malformed, state_foreign, callback_errors, send_errors, stick_errors,
     session_failures, robot_restarts, ticks_late."""
     last_error: str | None = None
+    robots_online: tuple[str, ...] = ()
+    """Ids of every robot whose liveliness token is on this Zenoh network (to spot a wrong --robot)."""
 
     @property
     def holds_control(self) -> bool:
@@ -179,6 +181,7 @@ class ZenohLink:
         self._map_times: deque[float] = deque(maxlen=512)
         self._robot_alive = False
         self._robot_seen = False
+        self._robots: set[str] = set()
         # decoded, owned by the sender thread (read under the lock)
         self._state: RobotState | None = None
         self._state_received: float | None = None
@@ -244,6 +247,19 @@ class ZenohLink:
         except Exception:
             self._counters["callback_errors"] += 1
 
+    def _on_any_robot_token(self, sample: Any) -> None:
+        try:
+            import zenoh
+
+            robot = keys.robot_id_from_key(str(sample.key_expr))
+            if robot is not None:
+                if sample.kind == zenoh.SampleKind.PUT:
+                    self._robots.add(robot)
+                else:
+                    self._robots.discard(robot)
+        except Exception:
+            self._counters["callback_errors"] += 1
+
     # -- session ---------------------------------------------------------------------------------
     def _open_session(self) -> None:
         import zenoh
@@ -263,6 +279,9 @@ class ZenohLink:
                 session.liveliness().declare_subscriber(
                     keys.robot_liveliness(self.robot_id), self._on_robot_token, history=True
                 ),
+                session.liveliness().declare_subscriber(
+                    keys.all_robots_liveliness(), self._on_any_robot_token, history=True
+                ),
             ]
             self._token = session.liveliness().declare_token(keys.console_liveliness(self.robot_id, self.console_id))
         except Exception:
@@ -279,6 +298,7 @@ class ZenohLink:
             except Exception as exc:  # closing must not stop the console
                 log.warning("closing the Zenoh session: %s", exc)
         self._robot_alive = False
+        self._robots.clear()
         self._session_state = "closed"
 
     # -- the sender thread -----------------------------------------------------------------------
@@ -429,4 +449,5 @@ class ZenohLink:
                 intents_sent=self._seq,
                 counters=dict(self._counters),
                 last_error=self._last_error,
+                robots_online=tuple(sorted(self._robots)),
             )

@@ -180,6 +180,13 @@ def test_offline_at_start_then_online_then_edge_restart_reconnects(port: int,
     st = link.status()
     assert not st.robot_alive and not st.robot_seen and st.state is None
     assert st.intents_sent == 0  # nothing is sent before the robot's orientation is known
+    other = EdgeService(edge_config(port, robot_id="someone-else"))  # a robot, but not ours
+    other.start()
+    try:
+        wait_until(lambda: link.status().robots_online == ("someone-else",), what="the other robot listed")
+        assert not link.status().robot_alive
+    finally:
+        other.stop()
     first = EdgeService(edge_config(port))
     first.start()
     try:

@@ -133,6 +133,9 @@ class LinkPanel(Static):
         else:
             text.append(" OFFLINE ", style="bold white on red")
             text.append(" robot gone, reconnecting…" if st.robot_seen else " waiting for the robot…", style="yellow")
+            others = [r for r in st.robots_online if r != (st.state.robot_id if st.state else None)]
+            if others and not st.robot_seen:
+                text.append(f" (robots online: {', '.join(others[:4])})", style="bold yellow")
         text.append(f"  session {st.session}", style="dim" if st.session == "open" else "bold red")
         text.append(f"  state {_ms(st.state_age)}  map {_ms(st.map_age)}")
         text.append(f"  maps {st.map_rate:4.1f}/s drawn {self.drawn_rate:4.1f}/s")
