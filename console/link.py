@@ -179,6 +179,7 @@ class ZenohLink:
         self._state_raw: tuple[bytes, float] | None = None
         self._map_raw: tuple[bytes, float] | None = None
         self._map_times: deque[float] = deque(maxlen=512)
+        self._rx_lock = threading.Lock()  # held for microseconds by callbacks: guards _map_times and _robots
         self._robot_alive = False
         self._robot_seen = False
         self._robots: set[str] = set()
@@ -230,7 +231,8 @@ class ZenohLink:
         try:
             now = self.clock()
             self._map_raw = (sample.payload.to_bytes(), now)
-            self._map_times.append(now)
+            with self._rx_lock:
+                self._map_times.append(now)
             self._counters["maps"] += 1
         except Exception:
             self._counters["callback_errors"] += 1
@@ -253,10 +255,11 @@ class ZenohLink:
 
             robot = keys.robot_id_from_key(str(sample.key_expr))
             if robot is not None:
-                if sample.kind == zenoh.SampleKind.PUT:
-                    self._robots.add(robot)
-                else:
-                    self._robots.discard(robot)
+                with self._rx_lock:
+                    if sample.kind == zenoh.SampleKind.PUT:
+                        self._robots.add(robot)
+                    else:
+                        self._robots.discard(robot)
         except Exception:
             self._counters["callback_errors"] += 1
 
@@ -298,7 +301,8 @@ class ZenohLink:
             except Exception as exc:  # closing must not stop the console
                 log.warning("closing the Zenoh session: %s", exc)
         self._robot_alive = False
-        self._robots.clear()
+        with self._rx_lock:
+            self._robots.clear()
         self._session_state = "closed"
 
     # -- the sender thread -----------------------------------------------------------------------
@@ -430,7 +434,9 @@ class ZenohLink:
         """A snapshot for display."""
         now = self.clock()
         cutoff = now - RATE_WINDOW
-        times = [t for t in list(self._map_times) if t >= cutoff]
+        with self._rx_lock:
+            times = [t for t in self._map_times if t >= cutoff]
+            robots = tuple(sorted(self._robots))
         with self._lock:
             rtt = statistics.median(self._round_trips) if self._round_trips else None
             return LinkStatus(
@@ -449,5 +455,5 @@ class ZenohLink:
                 intents_sent=self._seq,
                 counters=dict(self._counters),
                 last_error=self._last_error,
-                robots_online=tuple(sorted(self._robots)),
+                robots_online=robots,
             )
