@@ -180,6 +180,7 @@ class ControlLoop:
         self.filter = PressureFilter(driver.p_min, driver.p_max, self.rest)
         self.lease = ControlLease(timeout=self.settings.lease_timeout)
         self.estop = EStopLatch()
+        self._protected: str | None = None
         self.gone: dict[str, float] = {}
         """Consoles whose liveliness token went away (and has not come back): edge receive time of the loss."""
         self.errors = _Errors()
@@ -227,6 +228,11 @@ class ControlLoop:
         for slot in slots:
             self._admit(slot, now)
 
+        if self.lease.holder != self._protected:
+            # Keep the holder's sequence track safe from eviction by a flood of other console ids (an
+            # evicted track would let a replayed old intent of the holder through once).
+            self._protected = self.lease.holder
+            self.inbox.gate.protect(self.lease.holder)
         gone = self.lease.expire(now)
         if gone is not None:
             self.notice = f"console {gone} silent for {self.settings.lease_timeout:g} s: lease released"

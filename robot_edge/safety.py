@@ -79,6 +79,12 @@ class SequenceGate:
         """s. Largest delay over the best observed delivery (0 disables the stale check)."""
         self._lock = threading.Lock()
         self._tracks: OrderedDict[str, _ConsoleTrack] = OrderedDict()
+        self._protected: str | None = None
+
+    def protect(self, console_id: str | None) -> None:
+        """Never evict this console's track (the lease holder's), whatever a flood of other ids does."""
+        with self._lock:
+            self._protected = console_id
 
     def admit(self, intent: Intent, received: float) -> Reason | None:
         """None if ``intent`` (received at edge time ``received``, s) is next in order, else the reason."""
@@ -122,7 +128,11 @@ class SequenceGate:
         self._tracks[intent.console_id] = _ConsoleTrack(intent.epoch, intent.seq, received, delays)
         self._tracks.move_to_end(intent.console_id)
         while len(self._tracks) > MAX_CONSOLES:
-            self._tracks.popitem(last=False)
+            oldest = next(iter(self._tracks))
+            if oldest == self._protected:
+                self._tracks.move_to_end(oldest)
+                oldest = next(iter(self._tracks))
+            del self._tracks[oldest]
 
     def forget(self, console_id: str) -> None:
         """The console's liveliness token went away: its next epoch is welcome at once."""

@@ -21,7 +21,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import logging.handlers
 import os
+import queue
 import signal
 import sys
 import threading
@@ -309,7 +311,18 @@ def _exit_now() -> None:
 def main(argv: list[str]) -> int:
     """Entry point of ``tetra edge``. Exit status 0 on a clean stop, 1 on a runtime failure, 2 on bad config."""
     args = _parser().parse_args(argv)
-    logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    root = logging.getLogger()
+    saved = (list(root.handlers), root.level)
+    listener = _queued_logging(args.log_level)
+    try:
+        return _run(args)
+    finally:
+        listener.stop()
+        root.handlers = saved[0]  # in-process callers (tests) get their logging back
+        root.setLevel(saved[1])
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         config = EdgeConfig.load(args.config)
     except ConfigError as exc:
@@ -352,3 +365,16 @@ def main(argv: list[str]) -> int:
     if service.loop is not None and service.loop.errors.items and status == 0:
         log.info("last errors: %s", list(service.loop.errors.items))
     return status
+
+
+def _queued_logging(level: str) -> logging.handlers.QueueListener:
+    """Log through a queue: a log call from the control thread never waits for stderr or the journal."""
+    records: queue.SimpleQueue[logging.LogRecord] = queue.SimpleQueue()
+    stream = logging.StreamHandler()
+    stream.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    listener = logging.handlers.QueueListener(records, stream)
+    root = logging.getLogger()
+    root.handlers = [logging.handlers.QueueHandler(records)]
+    root.setLevel(level)
+    listener.start()
+    return listener

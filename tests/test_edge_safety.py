@@ -56,11 +56,14 @@ def test_gate_rejects_delayed_intents_as_stale_by_own_clock_differences() -> Non
     assert gate.admit(intent(12, sent=clock_offset + 10.0), 0.241) is None
 
 
-def test_gate_memory_is_bounded() -> None:
+def test_gate_memory_is_bounded_and_the_holder_is_never_evicted() -> None:
     gate = SequenceGate(epoch_grace=0.3, max_delay=0.0)
+    assert gate.admit(intent(10, console="holder"), 0.0) is None
+    gate.protect("holder")
     for i in range(500):
         gate.admit(intent(0, console=f"c{i}"), 0.0)
     assert len(gate._tracks) <= 64
+    assert gate.admit(intent(3, console="holder"), 0.0) == Reason.OUT_OF_ORDER  # a replay is still caught
 
 
 def test_reject_counters_have_every_reason() -> None:
