@@ -406,7 +406,7 @@ def fig_path(run: RunData, plt: Any) -> Any:
     x, y, t = (np.asarray(v) * s for v, s in ((run.x, 1e3), (run.y, 1e3), (run.pose_t, 1.0)))
     if len(x) > 1:
         segments = np.stack([np.column_stack([x[:-1], y[:-1]]), np.column_stack([x[1:], y[1:]])], axis=1)
-        lines = LineCollection(segments, cmap="viridis", linewidths=1.6)
+        lines = LineCollection(list(segments), cmap="viridis", linewidths=1.6)
         lines.set_array(t[:-1])
         ax.add_collection(lines)
         bar = fig.colorbar(lines, ax=ax, pad=0.02)
@@ -513,7 +513,8 @@ def write_report(recording: str | Path, out_dir: str | Path, *, progress: Any = 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
-    with plt.rc_context(_style()):
+    style: Any = _style()
+    with plt.rc_context(style):
         for name in FIGURES:
             fig = _DRAW[name](run, plt)
             try:

@@ -443,7 +443,7 @@ class Recorder:
         self._queue_items_max = queue_items
         self._compression = compression
         self._metadata = dict(metadata or {})
-        self.path: str | None = None if hasattr(output, "write") else os.fspath(output)  # type: ignore[arg-type]
+        self.path: str | None = None if hasattr(output, "write") else os.fspath(output)
 
         self._lock = threading.Lock()
         self._wake = threading.Event()
@@ -504,6 +504,7 @@ class Recorder:
         try:
             # Chunks are closed here (see _write), not by the library, so that the records of one sample
             # (a map and its header) always share a chunk and a time limit applies too.
+            assert self._stream is not None
             self._writer = Writer(self._stream, chunk_size=1 << 40, compression=compression, enable_crcs=True)
             self._writer.start(profile=PROFILE, library=f"tetra-teleop recorder {FORMAT_VERSION}")
             for name, data in json_schemas().items():
