@@ -326,3 +326,11 @@ def test_factory_builds_each_kind_lazily(tmp_path: Path, bus: fake_evdev.Bus) ->
     assert open_input(InputConfig(kind="replay", replay=ReplayConfig(path=str(path))), JOY).name == "replay"
     with pytest.raises(TrackError, match="path"):
         open_input(InputConfig(kind="replay"), JOY)
+
+
+def test_the_shipped_course_track_loads_and_stays_in_range() -> None:
+    track = Path(__file__).resolve().parent.parent / "console" / "tracks" / "course.csv"
+    points = load_track(track)
+    assert points[0].t == 0.0 and points[-1].t >= 30.0
+    assert all(abs(p.sigma_x) <= S and abs(p.sigma_y) <= S for p in points)
+    assert points[-1].sigma_x == points[-1].sigma_y == 0.0  # ends at rest
