@@ -76,3 +76,20 @@ def test_load_reports_file_and_syntax(tmp_path: Path) -> None:
 
 def test_camera_none_means_no_camera() -> None:
     assert EdgeConfig.from_mapping({"camera": {"driver": "none"}}).camera is None
+
+
+def test_zenoh_settings_become_a_session_configuration() -> None:
+    import json
+
+    from robot_edge.transport import zenoh_config
+
+    rig = EdgeConfig.load(DEPLOY / "robot.example.toml")  # a JSON5 file from deploy/zenoh/ plus overrides
+    conf = zenoh_config(rig)
+    assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/0.0.0.0:7447"]
+    assert json.loads(conf.get_json("transport/link/tx/lease")) == 1000
+    sim = zenoh_config(EdgeConfig.load(DEPLOY / "robot.sim.toml"))
+    assert json.loads(sim.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(sim.get_json("mode")) == "peer"
+    missing = EdgeConfig.from_mapping({"zenoh": {"config_file": "nowhere.json5"}})
+    with pytest.raises(FileNotFoundError, match=r"zenoh\.config_file"):
+        zenoh_config(missing)
