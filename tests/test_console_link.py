@@ -291,7 +291,8 @@ def test_one_console_drives_the_other_watches_until_control_is_released(
     second_stick = ScriptedStick()
     second_stick.value = StickSample(0.0, 0.1)
     second = make_link(second_stick, console_id="op2")
-    time.sleep(0.5)
+    wait_until(lambda: state_of(second) is not None, what="the watcher to see the robot")
+    time.sleep(0.3)  # the watcher's intents (stick pushed) are reaching the edge meanwhile
     st = second.status()
     assert st.state is not None and st.state.safety.lease_holder == "op1" and not st.holds_control
     assert st.state.gait.rho3 == 0.0  # the watcher's stick does not drive
