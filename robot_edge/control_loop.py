@@ -176,7 +176,8 @@ class ControlLoop:
         robot = config.robot
         self.gait = GaitCore(robot)
         self.gait_state: GaitState = self.gait.initial_state()
-        self.rest = np.array(rest_pressures(robot), dtype=np.float64)
+        self.rest_tuple = tuple(rest_pressures(robot))
+        self.rest = np.array(self.rest_tuple, dtype=np.float64)
         self.filter = PressureFilter(driver.p_min, driver.p_max, self.rest)
         self.lease = ControlLease(timeout=self.settings.lease_timeout)
         self.estop = EStopLatch()
@@ -247,7 +248,7 @@ class ControlLoop:
         rate = self.settings.slew_rate
         if self.estop.latched:
             self.gait_state = self.gait.initial_state(orientation=self.gait_state.orientation)
-            target = self.rest
+            target = self.rest_tuple
             rate = self.settings.estop_slew_rate
             self.safety_state = "fault" if self.estop.fault else "estop"
             self.stop_since = None
@@ -265,13 +266,13 @@ class ControlLoop:
                     manoeuvre=a.manoeuvre, orientation=a.orientation,  # type: ignore[arg-type]
                 )
             self.gait_state, output = self.gait.step(self.gait_state, command, dt)
-            target = np.asarray(output.pressures, dtype=np.float64)
+            target = output.pressures
             at_rest = output.mode == GaitMode.REST and output.rho3 == 0.0 and output.rho4 == 0.0
             if self.watchdog_tripped:
                 if not at_rest and now - (self.stop_since or now) > self.settings.stop_timeout:
                     self.gait_state = self.gait.initial_state(orientation=self.gait_state.orientation)
-                    target = self.rest
-                self.safety_state = "rest" if at_rest and np.allclose(self.filter.last, self.rest) else "stopping"
+                    target = self.rest_tuple
+                self.safety_state = "rest" if at_rest and self.filter.at(self.rest_tuple) else "stopping"
             else:
                 self.safety_state = "running"
         filtered = self.filter.step(target, dt, rate)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import threading
 from collections import OrderedDict, deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -185,27 +186,50 @@ class EStopLatch:
 
 
 class PressureFilter:
-    """Clamp to [p_min, p_max] and limit the slew rate of the 12 commanded pressures."""
+    """Clamp to [p_min, p_max] and limit the slew rate of the 12 commanded pressures.
 
-    def __init__(self, p_min: float, p_max: float, initial: FloatArray) -> None:
-        self.p_min = p_min
-        self.p_max = p_max
-        self.last: FloatArray = np.clip(np.asarray(initial, dtype=np.float64).copy(), p_min, p_max)
+    Plain floats on the control path: for 12 values NumPy's per-call overhead costs more than the arithmetic.
+    """
+
+    def __init__(self, p_min: float, p_max: float, initial: object) -> None:
+        self.p_min = float(p_min)
+        self.p_max = float(p_max)
+        self._last = [min(max(float(v), self.p_min), self.p_max) for v in np.asarray(initial, dtype=np.float64)]
+        self.last: FloatArray = np.array(self._last)
+        """bar. The last output (a fresh array after every step)."""
 
     def step(self, target: object, dt: float, rate: float) -> FloatArray:
         """Move toward ``target`` (bar) by at most ``rate * dt`` per pressure; ``rate`` 0 or inf = no limit.
 
         Non-finite targets are replaced by the previous value (never passed on).
         """
-        wanted = np.asarray(target, dtype=np.float64).reshape(-1)
-        wanted = np.where(np.isfinite(wanted), wanted, self.last)
-        wanted = np.clip(wanted, self.p_min, self.p_max)
-        if rate > 0.0 and math.isfinite(rate):
-            step = rate * max(0.0, dt)
-            wanted = self.last + np.clip(wanted - self.last, -step, step)
-        self.last = wanted
-        return wanted
+        if isinstance(target, tuple | list):
+            values = target
+        else:
+            values = np.asarray(target, dtype=np.float64).reshape(-1).tolist()
+        lo, hi = self.p_min, self.p_max
+        limit = rate * max(0.0, dt) if rate > 0.0 and math.isfinite(rate) else math.inf
+        out: list[float] = []
+        for wanted, last in zip(values, self._last, strict=True):
+            w = float(wanted)
+            if not math.isfinite(w):
+                w = last
+            w = lo if w < lo else hi if w > hi else w
+            if w - last > limit:
+                w = last + limit
+            elif last - w > limit:
+                w = last - limit
+            out.append(w)
+        self._last = out
+        self.last = np.array(out)
+        return self.last
+
+    def at(self, pressures: Sequence[float], tolerance: float = 1e-9) -> bool:
+        """True if the last output is within ``tolerance`` bar of ``pressures`` everywhere."""
+        return all(abs(a - b) <= tolerance for a, b in zip(self._last, pressures, strict=True))
 
     def reset_to(self, pressures: object) -> None:
         """Set the filter's memory (after a write that bypassed it, e.g. start-up rest pressures)."""
-        self.last = np.clip(np.asarray(pressures, dtype=np.float64).reshape(-1).copy(), self.p_min, self.p_max)
+        values = np.asarray(pressures, dtype=np.float64).reshape(-1)
+        self._last = [min(max(float(v), self.p_min), self.p_max) for v in values]
+        self.last = np.array(self._last)

@@ -92,8 +92,9 @@ class RegulatorDriver(abc.ABC):
         values = np.asarray(pressures, dtype=np.float64).reshape(-1)
         if values.shape != (CHANNELS,):
             raise RegulatorError(f"{self.name}: expected {CHANNELS} pressures, got {values.shape[0]}")
+        # ufuncs directly: np.clip's Python wrapper costs more than the work for 12 values.
         safe = np.where(np.isfinite(values), values, self.p_min)
-        out: FloatArray = np.clip(safe, self.p_min, self.p_max)
+        out: FloatArray = np.minimum(np.maximum(safe, self.p_min), self.p_max)
         return out
 
     def write(self, pressures: object) -> FloatArray:
