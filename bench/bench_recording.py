@@ -248,9 +248,13 @@ def main() -> int:
     print()
     print("| figure | recording off | recording on | on/off |")
     print("| --- | ---: | ---: | ---: |")
-    print(f"| edge process CPU (% of one core) | {off_cpu * 100:.1f} | {on_cpu * 100:.1f} | "
-          f"+{(on_cpu - off_cpu) * 100:.1f} points |")
-    print(f"| recorder writer thread CPU (% of one core) | - | {writer * 100:.2f} | |")
+    def spread(key: str, on: bool) -> str:
+        vals = [row[key] * 100 for row in rows if row["recording"] == on]
+        return f"{min(vals):.1f}-{max(vals):.1f}"
+
+    print(f"| edge process CPU (% of one core; range over phases) | {off_cpu * 100:.1f} ({spread('cpu', False)}) | "
+          f"{on_cpu * 100:.1f} ({spread('cpu', True)}) | +{(on_cpu - off_cpu) * 100:.1f} points |")
+    print(f"| recorder writer thread CPU (% of one core) | - | {writer * 100:.2f} ({spread('writer_cpu', True)}) | |")
     for label, key in (("period error", "err_all"), ("tick lateness vs the ideal grid", "late_all")):
         pooled = {on: np.concatenate([row[key] for row in rows if row["recording"] == on]) for on in (False, True)}
         for name, q in (("p50", 50.0), ("p99", 99.0), ("p99.9", 99.9)):
