@@ -269,7 +269,8 @@ class ControlLoop:
             target = output.pressures
             at_rest = output.mode == GaitMode.REST and output.rho3 == 0.0 and output.rho4 == 0.0
             if self.watchdog_tripped:
-                if not at_rest and now - (self.stop_since or now) > self.settings.stop_timeout:
+                stopping_for = 0.0 if self.stop_since is None else now - self.stop_since
+                if not at_rest and stopping_for > self.settings.stop_timeout:
                     self.gait_state = self.gait.initial_state(orientation=self.gait_state.orientation)
                     target = self.rest_tuple
                 self.safety_state = "rest" if at_rest and self.filter.at(self.rest_tuple) else "stopping"

@@ -306,3 +306,16 @@ def test_a_gone_console_cannot_retake_control_with_intents_still_in_flight() -> 
     rig.inbox.liveliness("op1", True, rig.t)  # the console is back
     rig.drive(2, control="take", sigma_y=0.1)
     assert rig.loop.lease.holder == "op1"
+
+
+def test_stop_timeout_forces_rest_when_the_gait_does_not_get_there() -> None:
+    rig = Rig(watchdog=0.1, stop_timeout=0.05, slew_rate=1e4)
+    rig.drive(100, control="take", sigma_y=0.12)
+    last = rig.loop.active_received
+    assert last is not None
+    reports = [rig.tick() for _ in range(30)]
+    first = next(i for i, r in enumerate(reports) if r.watchdog_tripped)
+    # The gait alone needs rho / rho_rate = 0.5 s to ramp down; the stop timeout cuts that to 0.05 s.
+    forced = next(i for i, r in enumerate(reports) if np.allclose(r.commanded, REST))
+    assert 0.05 < reports[forced].now - reports[first].now <= 0.05 + 2 * PERIOD + 1e-9
+    assert all(np.allclose(r.commanded, REST) for r in reports[forced:])
