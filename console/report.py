@@ -323,10 +323,11 @@ def _style() -> dict[str, Any]:
             "figure.dpi": DPI, "lines.linewidth": 0.9}
 
 
-def _no_data(ax: Any, text: str) -> None:
+def _no_data(ax: Any, text: str, *, shared_x: bool = False) -> None:
     ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes, color="0.4")
-    ax.set_xticks([])
     ax.set_yticks([])
+    if not shared_x:  # a shared x axis keeps its ticks: the panels with data use the same ones
+        ax.set_xticks([])
 
 
 def _mark_topples(axes: Any, run: RunData) -> None:
@@ -339,7 +340,7 @@ def fig_pressures(run: RunData, plt: Any) -> Any:
     fig, axes = plt.subplots(4, 1, figsize=(WIDTH, 6.0), sharex=True)
     if not run.st_t:
         for ax in axes:
-            _no_data(ax, "no state recorded")
+            _no_data(ax, "no state recorded", shared_x=True)
     else:
         t = np.asarray(run.st_t)
         p = np.asarray(run.pressures)
@@ -366,7 +367,8 @@ def fig_gait(run: RunData, plt: Any) -> Any:
         ax_stick.legend(ncol=2, loc="upper right", frameon=False)
         ax_stick.set_ylabel("stick")
     else:
-        _no_data(ax_stick, "no intents recorded")
+        _no_data(ax_stick, "no intents recorded (a separate recorder must reach the console: docs/recording.md)",
+                 shared_x=True)
     if run.st_t:
         try:
             from common.joystick import GaitMode
@@ -388,8 +390,8 @@ def fig_gait(run: RunData, plt: Any) -> Any:
         ax_rho.set_xlabel("time (s)")
         _mark_topples(axes, run)
     else:
-        _no_data(ax_mode, "no state recorded")
-        _no_data(ax_rho, "no state recorded")
+        _no_data(ax_mode, "no state recorded", shared_x=True)
+        _no_data(ax_rho, "no state recorded", shared_x=True)
     fig.suptitle("Stick input, gait mode and limb-tip radii (Fig. 5 in time)")
     fig.align_ylabels(axes)
     return fig
@@ -488,11 +490,11 @@ def fig_maps(run: RunData, plt: Any) -> Any:
             ax_near.plot(t, near, ".", ms=1.5, color=LIMB_COLOURS[2])
             ax_near.set_ylabel("nearest (m)")
         else:
-            _no_data(ax_near, "no obstacle distances in the map headers")
+            _no_data(ax_near, "no obstacle distances in the map headers", shared_x=True)
         ax_near.set_xlabel("time (s)")
     else:
         for ax in axes:
-            _no_data(ax, "no disparity maps recorded")
+            _no_data(ax, "no disparity maps recorded", shared_x=True)
     fig.suptitle("Disparity maps: rate, size, nearest obstacle")
     fig.align_ylabels(axes)
     return fig
