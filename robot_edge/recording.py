@@ -472,6 +472,7 @@ class Recorder:
         self._callback_errors = 0
         self._queries_pending = False
         self._chunk_bytes = 0
+        self._delete_kind: Any = None
 
     # -- life cycle ---------------------------------------------------------------------------------
 
@@ -537,8 +538,11 @@ class Recorder:
 
         The session stays the caller's: :meth:`close` undeclares the subscribers but does not close it.
         """
+        import zenoh
+
         self.open()
         self._session = session
+        self._delete_kind = zenoh.SampleKind.DELETE
         prefix = keys.robot_prefix(self.robot_id)
         try:
             self._subscribers.append(session.declare_subscriber(f"{prefix}/**", self._on_sample))
@@ -612,7 +616,7 @@ class Recorder:
 
     def _on_sample(self, sample: Any) -> None:
         try:
-            if str(sample.kind) == "SampleKind.DELETE":
+            if sample.kind == self._delete_kind:
                 return
             self.offer(str(sample.key_expr), sample.payload.to_bytes(), encoding=str(sample.encoding))
         except Exception:  # Zenoh swallows callback exceptions: count them instead
@@ -620,7 +624,7 @@ class Recorder:
 
     def _on_liveliness(self, sample: Any) -> None:
         try:
-            alive = str(sample.kind) != "SampleKind.DELETE"
+            alive = sample.kind != self._delete_kind
             self.offer(str(sample.key_expr), b"\x01" if alive else b"\x00", KIND_LIVELINESS)
         except Exception:
             self._callback_errors += 1
