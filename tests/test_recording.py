@@ -610,3 +610,61 @@ def test_a_real_edge_driven_over_loopback_is_recorded_through_the_record_hook(tm
     assert [st.seq for st in decoded] == sorted({st.seq for st in decoded})
     assert any(st.gait.rho3 > 0 for st in decoded)
     assert any(m.kind == KIND_LIVELINESS and m.key == keys.console_liveliness(robot, "op") for m in recorded)
+
+
+def _msgpack_values() -> Any:
+    from hypothesis import strategies as st
+
+    leaf = st.one_of(st.none(), st.booleans(), st.integers(min_value=-(2**63), max_value=2**64 - 1),
+                     st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=20), st.binary(max_size=20))
+    return st.recursive(leaf, lambda inner: st.one_of(st.lists(inner, max_size=4),
+                                                       st.dictionaries(st.text(max_size=8), inner, max_size=4)),
+                        max_leaves=12)
+
+
+def test_any_msgpack_map_round_trips_exactly_through_the_recording_format() -> None:
+    """Property: whatever map arrives on a key, the recording gives back the very same bytes."""
+    from hypothesis import assume, given, settings
+    from hypothesis import strategies as st
+
+    @settings(max_examples=300, deadline=None, derandomize=True)
+    @given(st.dictionaries(st.text(max_size=8), _msgpack_values(), max_size=6), st.booleans())
+    def check(obj: dict[str, Any], single_float: bool) -> None:
+        try:  # float32 packing (another language's encoder) cannot hold every double
+            payload = msgpack.packb(obj, use_bin_type=True, use_single_float=single_float)
+        except OverflowError:
+            assume(False)
+        for kind in ("msgpack", "state", "intent"):
+            records = convert(kind, payload)
+            assert len(records) == 1
+            written, data = records[0]
+            assert written in (kind, KIND_RAW)
+            assert restore_payload(written, data) == payload
+
+    check()
+
+
+def test_progress_bar_on_a_terminal_and_in_a_log() -> None:
+    from robot_edge.recording import Progress
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    tty = Tty()
+    bar = Progress("reading", stream=tty)
+    bar(5e6, 10e6)
+    bar(10e6, 10e6)
+    bar.close()
+    text = tty.getvalue()
+    assert text.startswith("\r[") and "100.0%" in text and text.endswith("\n")
+    log_stream = io.StringIO()
+    bar = Progress("reading", stream=log_stream)
+    bar(1e6, 10e6)
+    bar(2e6, 10e6)  # within 5 s of the last line: not repeated in a log
+    bar(10e6, 10e6)  # the end is always shown
+    lines = log_stream.getvalue().splitlines()
+    assert len(lines) == 2 and "10.0%" in lines[0] and "100.0%" in lines[1] and "\r" not in log_stream.getvalue()
+    quiet = io.StringIO()
+    Progress("x", stream=quiet, enabled=False)(1, 2)
+    assert quiet.getvalue() == ""
