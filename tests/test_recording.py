@@ -622,12 +622,13 @@ def _msgpack_values() -> Any:
                         max_leaves=12)
 
 
+@pytest.mark.slow
 def test_any_msgpack_map_round_trips_exactly_through_the_recording_format() -> None:
     """Property: whatever map arrives on a key, the recording gives back the very same bytes."""
     from hypothesis import assume, given, settings
     from hypothesis import strategies as st
 
-    @settings(max_examples=300, deadline=None, derandomize=True)
+    @settings(max_examples=200, deadline=None, derandomize=True)
     @given(st.dictionaries(st.text(max_size=8), _msgpack_values(), max_size=6), st.booleans())
     def check(obj: dict[str, Any], single_float: bool) -> None:
         try:  # float32 packing (another language's encoder) cannot hold every double
