@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import dataclasses
 import json
 import os
 import resource
@@ -43,6 +44,7 @@ import zenoh  # noqa: E402
 from common.mapcodec import decode_map  # noqa: E402
 from robot_edge.camera.replay import ReplayCamera  # noqa: E402
 from robot_edge.vision import pipeline  # noqa: E402
+from robot_edge.vision.calibration import StereoCalibration  # noqa: E402
 from robot_edge.vision.config import VisionConfig  # noqa: E402
 from robot_edge.vision.synthetic import obstacle_scene  # noqa: E402
 
@@ -101,15 +103,26 @@ def main() -> int:
     parser.add_argument("--codec", default=None)
     parser.add_argument("--scale", type=int, default=None, help="map disparity scale, codes per px")
     parser.add_argument("--scenes", type=int, default=60)
+    parser.add_argument("--calibration", help="calibration file (default: ideal, with the remap still applied)")
     args = parser.parse_args()
 
     section: dict[str, object] = {}
     for key, value in (("matcher", args.matcher), ("num_threads", args.threads), ("codec", args.codec),
-                       ("map_scale", args.scale)):  # fmt: skip
+                       ("map_scale", args.scale), ("calibration", args.calibration)):  # fmt: skip
         if value is not None:
             section[key] = value
     config = VisionConfig.from_mapping(section)
     folder = tempfile.TemporaryDirectory(prefix="bench_vision_")
+    if "calibration" not in section:
+        # The scenes are already rectified, so their true calibration is ideal, and an ideal calibration skips
+        # remapping altogether. A vanishing distortion term makes the pipeline build and apply its remap maps as
+        # it does for a real camera (same cost), while leaving the images as they are.
+        ideal = StereoCalibration.ideal(320, 240, 178.0, 0.06)
+        d1 = ideal.D1.copy()
+        d1[0, 0] = 1e-12
+        cal_path = Path(folder.name) / "calibration.yaml"
+        dataclasses.replace(ideal, D1=d1, source="bench").save(cal_path)
+        section["calibration"] = str(cal_path)
     for i, image in enumerate(scenes(args.scenes)):
         cv2.imwrite(str(Path(folder.name) / f"frame{i:04d}.png"), image)
     pipeline._HISTORY = 1_000_000  # keep every frame's stage times for this run
@@ -178,7 +191,9 @@ def main() -> int:
     folder.cleanup()
 
     print(f"# vision pipeline, {args.seconds:.0f} s real-time replay at {args.fps:.0f} fps, 320x240 per eye")
-    print(f"matcher {config.matcher} (block {config.block_size}, {config.num_disparities} disparities), codec "
+    block = config.sgbm_block_size if config.matcher == "sgbm" else config.block_size
+    print(f"calibration: {status['calibration']} (rectifier remaps: {not w._rectifiers[(320, 240)][0].identity})")
+    print(f"matcher {config.matcher} (block {block}, {config.num_disparities} disparities), codec "
           f"{config.codec} scale {config.map_scale}, cv2.setNumThreads({config.num_threads}) -> "
           f"cv2.getNumThreads() = {cv2.getNumThreads()}, OpenCV {cv2.__version__}")  # fmt: skip
     print()
