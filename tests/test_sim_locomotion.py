@@ -72,7 +72,7 @@ def test_in_place_turning_turns_with_little_translation(period: float, friction:
 
 @pytest.mark.xfail(strict=True, reason=(
     "physics disagrees with Sec. IV-B: rho3 > rho4 (stick right) turns the simulated robot anti-clockwise "
-    "(+26..+31 deg in 20 s over the spread), rho4 > rho3 clockwise (-48..-52 deg); see docs/simulation.md"))
+    "(+14..+33 deg in 20 s over the spread), rho4 > rho3 clockwise (-47..-4 deg); see docs/simulation.md"))
 @pytest.mark.parametrize("sense", [1, -1])
 def test_turning_while_moving_turns_the_way_the_stick_points(sense: int) -> None:
     t = _trial(2.0, 1.0, 1.0, GaitCommand(sigma_x=0.06 * sense, sigma_y=0.10), seconds=10.0)

@@ -34,7 +34,7 @@ class SimConfig:
     world: str = "carpet"
     """Which world to build: "carpet" (flat floor), "obstacle_course" (Fig. 10/11), "ledge" (Fig. 9)."""
     timestep: float = 0.001
-    """s. MuJoCo integration step (1 ms: stable with the stiff limbs below and the implicitfast integrator)."""
+    """s. MuJoCo integration step (1 ms: stable with the stiff limbs below, their damping integrated implicitly)."""
     links_per_limb: int = 8
     """Capsule links per limb, each with two bending hinges at its base (the authors' PyBullet model: 8)."""
     regulator_tau: float = 0.15
@@ -48,8 +48,9 @@ class SimConfig:
     sideways sags about 1 mm at the tip, and forward crawling does not hinge on the exact stiffness
     (docs/simulation.md; at 60 N m/rad the forward speed at a 1.5 s period fell to 2 mm/s)."""
     hinge_kv: float = 1.0
-    """N m s/rad. Position-servo damping of one hinge: about critical for a limb's root joint, which
-    carries the whole limb (2 sqrt(kp m L^2 / 3) = 1.3 N m s/rad)."""
+    """N m s/rad. Position-servo damping of one hinge (modelled as joint damping, implicit in MuJoCo's Euler
+    integrator): about critical for a limb's root joint, which carries the whole limb
+    (2 sqrt(kp m L^2 / 3) = 1.3 N m s/rad)."""
     hinge_armature: float = 4e-4
     """kg m^2. Rotor-like inertia added to every hinge. The distal links alone are so light (about 10 g)
     that a stiff servo on them would need a step below 0.1 ms; the armature keeps a 1 ms step stable

@@ -14,7 +14,10 @@ choice) the whole chain would lean by half a joint angle and the tip would miss 
 
 Each joint is two hinges, about the limb frame's X then Y (a universal joint). The pair of angles that turns
 the link's axis exactly onto the arc's is :func:`hinge_angles`. The hinges are driven by MuJoCo position
-servos (kp, kv) whose targets the simulation writes (see :mod:`robot_edge.sim.simulation`).
+servos (stiffness kp) with the servo damping kv as joint damping, which MuJoCo's Euler integrator treats
+implicitly (the same force as a position actuator's kv, integrated as stably as ``implicitfast`` does, and
+with the sparse Jacobian about a quarter cheaper per step); the simulation writes the servo targets (see
+:mod:`robot_edge.sim.simulation`).
 """
 
 from __future__ import annotations
@@ -181,7 +184,7 @@ def build_mjcf(robot: RobotConfig, sim: SimConfig, world: World, camera: SimCame
     freejoint = "" if fixed_base else '      <freejoint name="root"/>\n'
     return f"""<mujoco model="tetra">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{sim.timestep:.9g}" integrator="implicitfast" gravity="0 0 -9.81"/>
+  <option timestep="{sim.timestep:.9g}" integrator="Euler" jacobian="sparse" gravity="0 0 -9.81"/>
   <statistic extent="1" center="0 0 0.1"/>
   <visual>
     <global offwidth="{max(cam.width, 640)}" offheight="{max(cam.height, 480)}"/>
@@ -201,10 +204,10 @@ def build_mjcf(robot: RobotConfig, sim: SimConfig, world: World, camera: SimCame
             friction="{sim.tip_friction:.9g} 0.005 0.0001"/>
     </default>
     <default class="hinge">
-      <joint type="hinge" armature="{sim.hinge_armature:.9g}" limited="true"/>
+      <joint type="hinge" armature="{sim.hinge_armature:.9g}" damping="{sim.kv:.9g}" limited="true"/>
     </default>
     <default class="servo">
-      <position kp="{sim.kp:.9g}" kv="{sim.kv:.9g}"/>
+      <position kp="{sim.kp:.9g}"/>
     </default>
   </default>
   <asset>{world.assets}  </asset>
