@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -152,3 +154,37 @@ def test_config_validation_names_the_key():
         with pytest.raises(ConfigError, match=match):
             VisionConfig.from_mapping(bad)
     assert VisionConfig.from_mapping({"window": [0.1, 0.9, 0.1, 0.9]}).window == (0.1, 0.9, 0.1, 0.9)
+
+
+DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "stereo-chessboard"
+
+
+@pytest.mark.skipif(not (DATA / "left01.jpg").is_file(), reason=f"real stereo pairs not found at {DATA}")
+def test_block_matching_on_the_real_rectified_pairs_agrees_with_the_corners():
+    """Independent oracle on real images: after rectification, a chessboard corner's disparity is
+    x_left - x_right of the corner found in each eye; StereoBM's map must agree at those pixels."""
+    import cv2
+
+    from robot_edge.vision.calibrate import calibrate_folder, find_corners
+
+    calibration = calibrate_folder(DATA, (9, 6), 0.025).calibration.scaled(320, 240)
+    rectifier = Rectifier(calibration)
+    # these pairs are close-ups with disparities up to about 100 px at 320 px: search 112
+    matcher = DisparityMatcher(VisionConfig(num_disparities=112))
+    errors, valid = [], []
+    for i in range(1, 10):
+        left, right = (cv2.resize(cv2.imread(str(DATA / f"{side}0{i}.jpg"), cv2.IMREAD_GRAYSCALE), (320, 240),
+                                  interpolation=cv2.INTER_AREA) for side in ("left", "right"))  # fmt: skip
+        left, right = rectifier.rectify(left, right)
+        cl, cr = find_corners(left, (9, 6)), find_corners(right, (9, 6))
+        assert cl is not None and cr is not None
+        truth = cl[:, 0, 0] - cr[:, 0, 0]
+        assert truth.max() < 112
+        d = matcher.compute(left, right)
+        at = d[np.round(cl[:, 0, 1]).astype(int), np.round(cl[:, 0, 0]).astype(int)]
+        ok = at >= 0
+        valid.append(ok)
+        errors.append(np.abs(at[ok] / 16.0 - truth[ok]))
+    err = np.concatenate(errors)
+    assert np.concatenate(valid).mean() > 0.6
+    assert (err <= 1.0).mean() > 0.85 and np.median(err) < 0.35
