@@ -1,6 +1,6 @@
 """The simulated robot: MuJoCo world, regulators, limb servos, IMU and ground truth.
 
-What the simulation does, in order (all per limb, vectorised over the four limbs):
+What the simulation does, in order, for each of the four limbs:
 
 1. regulator lag: each of the 12 realised pressures follows its command as a first-order system,
    ``dp/dt = (p_cmd - p) / tau``, discretised exactly: ``p += (p_cmd - p) (1 - exp(-dt / tau))``
@@ -15,7 +15,9 @@ What the simulation does, in order (all per limb, vectorised over the four limbs
 The simulation runs either on its own thread, paced to the wall clock (``start()``/``stop()``, or
 ``acquire()``/``release()`` when several devices share it), or is stepped by its caller as fast as the CPU
 allows (``step(n)``, ``run_for(seconds)``) for tests and benchmarks. Every access to the MuJoCo state holds
-one lock, so the regulator driver, the camera and the state reader may call in from any thread.
+one lock (the physics thread holds it for one 2 ms servo period at a time), so the regulator driver, the
+camera and the state reader may call in from any thread; the pressure command alone is lock-free, so the
+edge's control loop never waits for the physics.
 """
 
 from __future__ import annotations
