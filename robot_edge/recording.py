@@ -80,6 +80,8 @@ DEFAULT_QUEUE_BYTES: Final = 32 * 1024 * 1024
 """bytes. Bound of the callback -> writer queue (about 30 s of 60 maps/s at 15 kB)."""
 DEFAULT_QUEUE_ITEMS: Final = 20000
 """messages. Bound of the same queue in messages."""
+_POLL: Final = 0.01
+"""s. The writer looks at the queue this often (the callback never wakes it: appending is all it does)."""
 _YIELD: Final = 0.0001
 """s. The writer sleeps this long between two queued messages: a real sleep releases the GIL and leaves
 it free, so a control thread that wakes up meanwhile takes it at once instead of waiting up to an
@@ -611,7 +613,6 @@ class Recorder:
             # The stamp is taken under the lock so queue order and log-time order are the same.
             self._queue.append((self._clock() if log_time is None else log_time, kind, key, payload, encoding))
             self._queued_bytes += len(payload)
-        self._wake.set()
         return True
 
     def _on_sample(self, sample: Any) -> None:
@@ -637,7 +638,9 @@ class Recorder:
             if self._queries_pending:
                 self._queries_pending = False
                 self._record_queries()
-            self._wake.wait(timeout=max(0.0, self._flush_interval - (time.monotonic() - last_flush)))
+            # Poll rather than be woken per message: the producer (a Zenoh callback) then only appends,
+            # and the writer handles what arrived in a batch, 100 wake-ups a second whatever the rate.
+            self._wake.wait(timeout=min(_POLL, max(0.0, self._flush_interval - (time.monotonic() - last_flush))))
             self._wake.clear()
             while True:
                 with self._lock:
