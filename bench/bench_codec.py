@@ -1,8 +1,9 @@
 """Disparity-map codec candidates on realistic maps: size, ratio to raw 16-bit, encode and decode time.
 
-Maps: the paper's StereoBM (block 21, 64 disparities) and the SGBM mode at the camera's 320x240 per eye, on
-(a) the real chessboard pairs in ../shared/data/stereo-chessboard, rectified with their own calibration and
-resized to 320x240, and (b) synthetic textured scenes with obstacles and a ground plane (robot_edge.vision.synthetic).
+Maps: the paper's StereoBM (block 21) and the SGBM mode at the camera's 320x240 per eye, on (a) the real
+chessboard pairs in ../shared/data/stereo-chessboard, rectified with their own calibration and resized to
+320x240 (112 disparities: these close-ups reach about 100 px), and (b) synthetic textured scenes with
+obstacles and a ground plane (robot_edge.vision.synthetic; 64 disparities).
 Candidates: 16-bit PNG (OpenCV, levels 1 and 3) and every common.mapcodec codec at disparity scales 16 (exact
 OpenCV fixed point), 4 (quarter pixel) and 1 (integer pixel). Times are medians over repeats, one thread.
 
@@ -81,12 +82,12 @@ def candidates() -> list[tuple[str, object]]:
     return out
 
 
-def measure(maps: list[np.ndarray], spec: object, repeats: int) -> tuple[float, float, float]:
+def measure(maps: list[np.ndarray], spec: object, repeats: int, num_disparities: int) -> tuple[float, float, float]:
     """(mean bytes, median encode ms, median decode ms) over ``maps``."""
     sizes, enc, dec = [], [], []
     for d in maps:
         if isinstance(spec, tuple) and spec[0] == "png":
-            codes = disparity_codes(d, 0, 64)
+            codes = disparity_codes(d, 0, num_disparities)
             params = [cv2.IMWRITE_PNG_COMPRESSION, spec[1]]
             blob = cv2.imencode(".png", codes, params)[1]
             sizes.append(blob.size + 80)  # plus a header like ours
@@ -94,8 +95,8 @@ def measure(maps: list[np.ndarray], spec: object, repeats: int) -> tuple[float, 
             dec.append(median_ms(lambda b=blob: cv2.imdecode(b, cv2.IMREAD_UNCHANGED), repeats))
             continue
         codec, scale = spec  # type: ignore[misc]
-        kw = dict(sequence=1, capture_time=0.0, focal_px=178.0, baseline_m=0.06, min_disparity=0, num_disparities=64,
-                  codec=codec, scale=scale)  # fmt: skip
+        kw = dict(sequence=1, capture_time=0.0, focal_px=178.0, baseline_m=0.06, min_disparity=0,
+                  num_disparities=num_disparities, codec=codec, scale=scale)  # fmt: skip
         message = encode_map(d, **kw)
         sizes.append(len(message))
         enc.append(median_ms(lambda d=d, kw=kw: encode_map(d, **kw), repeats))
@@ -109,23 +110,26 @@ def main() -> int:
     parser.add_argument("--synthetic", type=int, default=9, help="number of synthetic scenes")
     args = parser.parse_args()
     cv2.setNumThreads(1)
-    sets: dict[str, list[np.ndarray]] = {}
+    sets: dict[str, tuple[list[np.ndarray], int]] = {}
     real = real_pairs()
     synth = synthetic_pairs(args.synthetic)
     for matcher in ("bm", "sgbm"):
+        if real:  # close-ups: disparities up to about 100 px at 320 px, so search 112
+            m = DisparityMatcher(VisionConfig(matcher=matcher, num_disparities=112))
+            sets[f"real chessboard, {matcher}, 112 disparities"] = ([m.compute(a, b) for a, b in real], 112)
         m = DisparityMatcher(VisionConfig(matcher=matcher))
-        if real:
-            sets[f"real chessboard, {matcher}"] = [m.compute(left, right) for left, right in real]
-        sets[f"synthetic, {matcher}"] = [m.compute(left, right) for left, right in synth]
+        sets[f"synthetic, {matcher}, 64 disparities"] = ([m.compute(a, b) for a, b in synth], 64)
     print(f"# map codec candidates ({platform.processor() or platform.machine()}, numpy {np.__version__}, "
           f"OpenCV {cv2.__version__}, 1 thread; maps 320x240, raw 16-bit = {RAW_BYTES} B)")  # fmt: skip
-    for name, maps in sets.items():
+    for name, (maps, num) in sets.items():
         valid = np.mean([np.mean(d >= 0) for d in maps])
         print(f"\n## {name}: {len(maps)} maps, {valid * 100:.0f}% valid pixels\n")
         print("| candidate | mean bytes | ratio to raw | encode ms | decode ms |")
         print("| --- | ---: | ---: | ---: | ---: |")
         for label, spec in candidates():
-            size, enc, dec = measure(maps, spec, args.repeats)
+            if isinstance(spec, tuple) and spec[0] is Codec.U8_ZSTD and num * spec[1] > 254:
+                continue
+            size, enc, dec = measure(maps, spec, args.repeats, num)
             print(f"| {label} | {size:,.0f} | {RAW_BYTES / size:.1f}x | {enc:.3f} | {dec:.3f} |")
     print("\nreproduce: .venv/bin/python bench/bench_codec.py --repeats", args.repeats)
     return 0
