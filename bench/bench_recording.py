@@ -160,6 +160,16 @@ def main() -> int:
     service.start()
     assert service.loop is not None and service.transport is not None
     service.loop.tick_hook = lambda report: ticks.append(report.now)
+    lateness: list[float] = []
+    pacer_wait = service.loop.pacer.wait
+
+    def timed_wait(stop: threading.Event | None = None) -> Any:
+        # The pacer's own deadline for each tick: lateness = tick start - deadline (after any skipped ones).
+        timing = pacer_wait(stop)
+        lateness.append(timing.now - timing.deadline)
+        return timing
+
+    service.loop.pacer.wait = timed_wait  # type: ignore[method-assign]
     total = 2 * args.rounds * args.phase + 3.0
     console = subprocess.Popen([sys.executable, "-c", CONSOLE.format(
         root=str(Path(__file__).resolve().parents[1]), endpoint=endpoint, robot=ROBOT, duration=total + 5.0)])
@@ -190,7 +200,7 @@ def main() -> int:
                 if recording:
                     recorder = Recorder(tmp / f"run{r}.mcap", ROBOT).start(service.transport.session)
                 overruns0 = service.loop.pacer.overruns
-                n0 = len(ticks)
+                n0, l0 = len(ticks), len(lateness)
                 cpu0, wall0 = time.process_time(), time.monotonic()
                 native = recorder._thread.native_id if recorder is not None and recorder._thread else None
                 wcpu0 = thread_cpu(native)
@@ -202,11 +212,7 @@ def main() -> int:
                 row: dict[str, Any] = {"recording": recording, "cpu": cpu / wall, "writer_cpu": wcpu / wall,
                                        "overruns": service.loop.pacer.overruns - overruns0}
                 err = np.abs(np.diff(now) - period)
-                # Lateness: tick start minus its deadline on the ideal grid t0 + k T. The pacer skips whole
-                # missed periods (counted as overruns), so take the start modulo T, around the punctual
-                # ticks' phase (the median: most ticks are punctual).
-                phase = (now - now[0]) % period
-                late = (phase - np.median(phase) + period / 2) % period - period / 2
+                late = np.asarray(lateness[l0:])
                 row["err_all"], row["late_all"] = err, np.clip(late, 0.0, None)
                 row["err"] = percentiles(err)
                 row["late"] = percentiles(row["late_all"])
@@ -244,7 +250,7 @@ def main() -> int:
           "in a subprocess.")
     print()
     print("CPU: medians over the phases. Timing: every tick of all phases pooled. Lateness: tick start minus"
-          " its slot on the ideal 10 ms grid.")
+          " the pacer's deadline for it (t0 + k T).")
     print()
     print("| figure | recording off | recording on | on/off |")
     print("| --- | ---: | ---: | ---: |")
@@ -255,7 +261,7 @@ def main() -> int:
     print(f"| edge process CPU (% of one core; range over phases) | {off_cpu * 100:.1f} ({spread('cpu', False)}) | "
           f"{on_cpu * 100:.1f} ({spread('cpu', True)}) | +{(on_cpu - off_cpu) * 100:.1f} points |")
     print(f"| recorder writer thread CPU (% of one core) | - | {writer * 100:.2f} ({spread('writer_cpu', True)}) | |")
-    for label, key in (("period error", "err_all"), ("tick lateness vs the ideal grid", "late_all")):
+    for label, key in (("period error", "err_all"), ("tick lateness after its deadline", "late_all")):
         pooled = {on: np.concatenate([row[key] for row in rows if row["recording"] == on]) for on in (False, True)}
         for name, q in (("p50", 50.0), ("p99", 99.0), ("p99.9", 99.9)):
             off, on = (float(np.percentile(pooled[x], q)) * 1e3 for x in (False, True))
