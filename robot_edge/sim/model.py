@@ -189,7 +189,7 @@ def build_mjcf(robot: RobotConfig, sim: SimConfig, world: World, camera: SimCame
   <visual>
     <global offwidth="{max(cam.width, 640)}" offheight="{max(cam.height, 480)}"/>
     <map znear="{cam.near:.9g}" zfar="{cam.far:.9g}"/>
-    <quality shadowsize="0"/>
+    <quality shadowsize="0" offsamples="0"/>
   </visual>
   <default>
     <default class="env">
