@@ -58,7 +58,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fps", type=float, default=15.0, help="camera rate, frames per simulated second")
     args = parser.parse_args(argv)
     robot = RobotConfig()
-    print(f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '(unset)')}, {args.repeats} runs of {args.seconds:g} s")
+    import mujoco
+
+    print(f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '(unset)')}, MuJoCo {mujoco.__version__}, "
+          f"{args.repeats} runs of {args.seconds:g} s, {os.cpu_count()} cores, "
+          f"load average {os.getloadavg()[0]:.1f} at start")
 
     rtf = []
     for _ in range(args.repeats):
@@ -97,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         time.sleep(args.seconds)
     wall = time.monotonic() - t0
     print(f"real-time thread:        {sim.time / wall:6.3f} simulated s per wall s, {sim.overruns} overruns")
+    print(f"load average {os.getloadavg()[0]:.1f} at the end")
     print("reproduce: MUJOCO_GL=egl .venv/bin/python bench/bench_sim.py")
     return 0
 
