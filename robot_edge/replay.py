@@ -244,6 +244,8 @@ class Replayer:
                 stats.published += 1
                 stats.by_kind[message.kind] = stats.by_kind.get(message.kind, 0) + 1
                 last_rec = message.log_time
+                if isinstance(self.progress, Progress):  # the bar also shows where in the recording we are
+                    self.progress.extra = f"at {(message.log_time - zero) / 1e9:.1f} s"
                 if self.on_publish is not None:
                     self.on_publish(message, key, payload)
         finally:
