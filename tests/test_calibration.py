@@ -304,6 +304,16 @@ def test_command_live_from_a_replayed_folder(tmp_path, capsys):
     assert len(list((tmp_path / "views").glob("left*.png"))) == cal.views
 
 
+def test_command_show(tmp_path, capsys):
+    path = tmp_path / "cal.yaml"
+    StereoCalibration.ideal(320, 240, 178.0, 0.06).save(path)
+    assert main(["--show", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "ideal calibration" in out and "178.00 px" in out and "60.00 mm" in out
+    assert main(["--show", str(tmp_path / "missing.yaml")]) == 1
+    assert "no such calibration file" in capsys.readouterr().err
+
+
 def test_command_usage_errors(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["--pairs", str(tmp_path), "--board", "nine"])

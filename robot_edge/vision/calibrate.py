@@ -366,6 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--pairs", type=Path, metavar="DIR", help="folder of left/right chessboard image pairs")
     src.add_argument("--live", action="store_true", help="take views live from a camera (--device or --replay)")
+    src.add_argument("--show", type=Path, metavar="FILE", help="check a calibration file and print what it holds")
     parser.add_argument("--merged", action="store_true", help="with --pairs: the folder holds side-by-side frames")
     parser.add_argument("--device", default="0", help="live: V4L2 index or device path of the stereo camera")
     parser.add_argument("--replay", type=Path, help="live: take frames from a recorded folder or video instead")
@@ -387,6 +388,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str]) -> int:
     """Entry point of ``tetra calibrate``; returns 0 on success, 1 if calibration failed, 2 on bad usage."""
     args = build_parser().parse_args(argv)
+    if args.show is not None:
+        return _show(args.show)
     if not (math.isfinite(args.square) and args.square > 0):
         print(f"tetra calibrate: --square {args.square}: must be a positive length in metres", file=sys.stderr)
         return 2
@@ -413,6 +416,26 @@ def main(argv: list[str]) -> int:
     if args.ros_dir is not None:
         for path in write_ros_camera_info(report.calibration, args.ros_dir):
             print(f"wrote {path}")
+    return 0
+
+
+def _show(path: Path) -> int:
+    from robot_edge.vision.calibration import CalibrationError
+
+    try:
+        c = StereoCalibration.load(path)
+    except CalibrationError as exc:
+        print(f"tetra calibrate: {exc}", file=sys.stderr)
+        return 1
+    print(f"{path}: {c.source} calibration made {c.created}")
+    print(f"  image {c.image_width}x{c.image_height} per eye; rectified focal length {c.focal_px:.2f} px, "
+          f"baseline {c.baseline_m * 1000:.2f} mm")  # fmt: skip
+    if c.views:
+        print(f"  {c.views} views of a {c.board_cols}x{c.board_rows} board, squares {c.square_size * 1000:.1f} mm; "
+              f"RMS left {c.rms_left:.3f}, right {c.rms_right:.3f}, stereo {c.rms:.3f} px; "
+              f"rectified row error {c.epipolar_error:.3f} px")  # fmt: skip
+    d = c.focal_px * c.baseline_m
+    print(f"  depth at disparity 1 / 16 / 64 px: {d:.2f} / {d / 16:.3f} / {d / 64:.3f} m")
     return 0
 
 
