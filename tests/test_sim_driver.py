@@ -204,3 +204,40 @@ def test_vision_pipeline_runs_unchanged_on_the_sim_camera_and_measures_the_true_
     assert (expected[ok] < 0.9).mean() > 0.1  # the crate is a good part of what it measured
     assert np.median(np.abs(depth[ok] - expected[ok]) / expected[ok]) < 0.05
     assert status["nearest"] is not None
+
+
+def test_ground_truth_pose_message_and_publisher() -> None:
+    import msgpack
+
+    from robot_edge.sim.ground_truth import GroundTruthPublisher, pose_message
+
+    sim = Simulation(ROBOT, threaded=False)
+    sim.place(0.3, -0.2, 0.5)
+    sim.run_for(0.3)
+    message = msgpack.unpackb(pose_message(sim), raw=False)
+    pose = sim.pose()
+    assert message["schema"] == 1 and message["top_limb"] == 1
+    assert message["time"] == pytest.approx(sim.time)
+    np.testing.assert_allclose(message["position"], pose.position)
+    np.testing.assert_allclose(message["rotation"], pose.rotation)
+    assert message["heading"] == pytest.approx(0.5, abs=0.02)
+    w, x, y, z = message["quaternion"]
+    assert math.isclose(w * w + x * x + y * y + z * z, 1.0, rel_tol=1e-12)
+    received: list[bytes] = []
+    failing = {"n": 0}
+
+    def put(payload: bytes) -> None:
+        failing["n"] += 1
+        if failing["n"] == 2:
+            raise OSError("link down")  # counted, never raised into the publisher's thread
+        received.append(payload)
+
+    publisher = GroundTruthPublisher(sim, put, rate=200.0)
+    publisher.start()
+    try:
+        assert _wait_for(lambda: len(received) >= 3)
+    finally:
+        publisher.stop()
+    assert publisher.errors == 1 and publisher.sent >= 3
+    with pytest.raises(ValueError):
+        GroundTruthPublisher(sim, put, rate=0.0)

@@ -1,0 +1,94 @@
+"""The simulation's ground-truth pose as a message for ``tetra/<id>/sim/pose`` (docs/protocol.md).
+
+Only a simulated robot knows where it really is; recordings and reports use it to draw the path and mark
+topples (docs/recording.md). The message is a msgpack map::
+
+    {"schema": 1, "time": s (simulated), "position": [x, y, z] m, "rotation": 3x3 R_world_robot (rows),
+     "quaternion": [w, x, y, z], "heading": rad, "top_limb": 1..4}
+
+:class:`GroundTruthPublisher` sends it at a fixed rate from its own thread through any ``put(bytes)``
+callable (on the edge: a Zenoh publisher on :func:`common.keys.sim_pose`, congestion control DROP), so the
+simulation itself never touches the network.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections.abc import Callable
+
+import msgpack
+
+from common.remap import detect_top_limb
+from robot_edge.sim.model import quat_from_matrix
+from robot_edge.sim.simulation import Simulation
+
+log = logging.getLogger(__name__)
+
+SCHEMA = 1
+"""Version of the pose message."""
+
+
+def pose_message(sim: Simulation) -> bytes:
+    """The current ground-truth pose of ``sim`` as a msgpack message (see the module docstring)."""
+    pose = sim.pose()
+    rotation = pose.rotation
+    return bytes(
+        msgpack.packb(
+            {
+                "schema": SCHEMA,
+                "time": pose.time,
+                "position": [float(v) for v in pose.position],
+                "rotation": [[float(v) for v in row] for row in rotation],
+                "quaternion": [float(v) for v in quat_from_matrix(rotation)],
+                "heading": pose.heading,
+                "top_limb": detect_top_limb(rotation),
+            },
+            use_bin_type=True,
+        )
+    )
+
+
+class GroundTruthPublisher:
+    """Calls ``put(pose_message(sim))`` ``rate`` times per wall second on a thread, until :meth:`stop`.
+
+    A failing ``put`` is counted and logged, never raised: the pose is a diagnostic, not a control path.
+    """
+
+    def __init__(self, sim: Simulation, put: Callable[[bytes], None], rate: float = 20.0) -> None:
+        if not (math.isfinite(rate) and 0.0 < rate <= 1000.0):
+            raise ValueError(f"rate = {rate!r}: expected 0 < rate <= 1000 Hz")
+        self.sim = sim
+        self.rate = rate
+        self._put = put
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.sent = 0
+        self.errors = 0
+
+    def start(self) -> None:
+        """Start publishing (no-op if running)."""
+        if self._thread is not None and self._thread.is_alive():
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="tetra-sim-pose", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop publishing and wait for the thread."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+
+    def _run(self) -> None:
+        period = 1.0 / self.rate
+        while not self._stop.wait(period):
+            try:
+                self._put(pose_message(self.sim))
+                self.sent += 1
+            except Exception:
+                self.errors += 1
+                if self.errors == 1 or self.errors % 100 == 0:
+                    log.exception("sim pose publish failed (%d so far)", self.errors)
