@@ -84,6 +84,9 @@ def test_device_that_disappears_and_comes_back():
         assert wait_for(lambda: not camera.status()["connected"])
         status = camera.status()
         assert "lost" in status["last_error"] or "not available" in status["last_error"]
+        age = status["frame_age"]
+        time.sleep(0.05)
+        assert camera.status()["frame_age"] >= age + 0.04  # nothing new is being captured
         # while it is gone: reads time out, nothing raises, reconnect attempts keep failing
         assert camera.read(0.05) is None
         assert wait_for(lambda: camera.status()["errors"] >= 3)

@@ -146,8 +146,13 @@ class OpenCVCamera(Camera):
         return self._connected
 
     def status(self) -> dict[str, Any]:
-        """Base status plus ``device``, ``negotiated`` (what the device accepted: width, height, fps, fourcc)."""
+        """Base status plus ``device``, ``negotiated`` (what the device accepted: width, height, fps, fourcc);
+        ``frame_age`` is that of the newest frame captured, whether or not it was read."""
         status = super().status()
+        with self._cond:
+            latest = self._latest
+        if latest is not None:  # the newest frame captured, read or not: a stalled device shows here
+            status["frame_age"] = max(0.0, time.monotonic() - latest.capture_time)
         status["device"] = self.device
         status["negotiated"] = dict(self._negotiated)
         return status
