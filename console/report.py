@@ -56,6 +56,8 @@ class RunData:
     counts: Counter[str] = field(default_factory=Counter)
     """Messages per topic (raw channels as ``<key>#raw``)."""
     complete: bool = True
+    unreadable: int = 0
+    """States whose content could not be read (bad values inside a well-shaped message)."""
     truncated_at: int | None = None
     read_error: str | None = None
     # states
@@ -164,7 +166,12 @@ def load_run(path: str | Path, *, progress: Any = None) -> RunData:
         obj = message.json()
         suffix = message.key.split("/", 2)[2] if message.key.count("/") >= 2 else message.key
         if message.kind == "state":
-            _add_state(run, t, obj, pending, seen_echo)
+            try:
+                _add_state(run, t, obj, pending, seen_echo)
+            except (KeyError, TypeError, ValueError, AttributeError):
+                # States are recorded after a shape check only (docs/recording.md): a bad value deep
+                # inside is counted, never fatal. _add_state appends nothing before it has read everything.
+                run.unreadable += 1
         elif message.kind == "intent":
             run.in_t.append(t)
             run.sigma_x.append(float(obj["sigma_x"]))
@@ -207,22 +214,33 @@ def load_run(path: str | Path, *, progress: Any = None) -> RunData:
 def _add_state(run: RunData, t: float, obj: dict[str, Any], pending: dict[tuple[str, int, int], float],
                seen_echo: set[tuple[str, int, int]]) -> None:
     gait, loop, safety = obj["gait"], obj["loop"], obj["safety"]
+    # Read everything first, then append: a bad field leaves every series the same length.
+    pressures = [float(p) for p in obj["pressures"]]
+    if len(pressures) != 12:
+        raise ValueError("expected 12 pressures")
+    top = obj["pose"]["top_limb"]
+    row = (pressures, str(gait["mode"]), float(gait["rho3"]), float(gait["rho4"]), int(gait["orientation"]),
+           top if isinstance(top, int) else None, str(safety["state"]), bool(safety["watchdog_tripped"]),
+           bool(safety["estop_latched"]),
+           (float(loop["jitter_p50"]), float(loop["jitter_p99"]), float(loop["jitter_max"])), int(loop["overruns"]))
+    rejected = {str(k): int(v) for k, v in obj["rejected"].items()}
+    (p, mode, rho3, rho4, orientation, top_limb, safety_state, watchdog, estop, jitter, overruns) = row
     run.st_t.append(t)
-    run.pressures.append([float(p) for p in obj["pressures"]])
-    run.mode.append(str(gait["mode"]))
-    run.rho3.append(float(gait["rho3"]))
-    run.rho4.append(float(gait["rho4"]))
-    run.orientation.append(int(gait["orientation"]))
-    run.st_top.append(obj["pose"]["top_limb"])
-    run.safety.append(str(safety["state"]))
-    run.watchdog.append(bool(safety["watchdog_tripped"]))
-    run.estop.append(bool(safety["estop_latched"]))
-    run.jitter.append((float(loop["jitter_p50"]), float(loop["jitter_p99"]), float(loop["jitter_max"])))
-    run.overruns.append(int(loop["overruns"]))
+    run.pressures.append(p)
+    run.mode.append(mode)
+    run.rho3.append(rho3)
+    run.rho4.append(rho4)
+    run.orientation.append(orientation)
+    run.st_top.append(top_limb)
+    run.safety.append(safety_state)
+    run.watchdog.append(watchdog)
+    run.estop.append(estop)
+    run.jitter.append(jitter)
+    run.overruns.append(overruns)
+    run.rejected = rejected
     age = safety.get("intent_age")
     if isinstance(age, int | float):
         run.intent_age.append(float(age))
-    run.rejected = {str(k): int(v) for k, v in obj["rejected"].items()}
     echo = obj.get("intent")
     if echo:
         ident = (echo["console"], int(echo["epoch"]), int(echo["seq"]))
@@ -306,7 +324,7 @@ def summary_figures(run: RunData) -> list[tuple[str, str]]:
         rows.append(("watchdog trips", str(_edges(run.watchdog))))
     if run.rejected:
         rows.append(("rejected intents", ", ".join(f"{k} {v}" for k, v in sorted(run.rejected.items()))))
-    raw = sum(n for k, n in run.counts.items() if k.endswith("#raw"))
+    raw = sum(n for k, n in run.counts.items() if k.endswith("#raw")) + run.unreadable
     if raw:
         rows.append(("malformed messages", str(raw)))
     return rows

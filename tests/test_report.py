@@ -161,5 +161,17 @@ def test_malformed_messages_are_counted_not_fatal(tmp_path: Path) -> None:
     assert rows["malformed messages"] == "2" and run.x == []
 
 
+def test_a_well_shaped_state_with_bad_values_is_counted_not_fatal(tmp_path: Path) -> None:
+    good = next(p for _, k, p in session_messages(seconds=0.05) if k == keys.state(ROBOT))
+    obj = msgpack.unpackb(good)
+    obj["gait"] = {"mode": "forward"}  # shape is right (a map), content is not
+    path = tmp_path / "bad_state.mcap"
+    record_timed(path, [(0.0, keys.state(ROBOT), good), (0.01, keys.state(ROBOT), msgpack.packb(obj)),
+                        (0.02, keys.state(ROBOT), good)])
+    run = load_run(path)
+    assert len(run.st_t) == len(run.pressures) == len(run.mode) == 2 and run.unreadable == 1
+    assert dict(summary_figures(run))["malformed messages"] == "1"
+
+
 def test_cli_refuses_a_missing_file(tmp_path: Path) -> None:
     assert main([str(tmp_path / "missing.mcap"), "-o", str(tmp_path / "r"), "-q"]) == 2
