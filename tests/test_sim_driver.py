@@ -8,8 +8,6 @@ import time
 import numpy as np
 import pytest
 
-pytest.importorskip("mujoco")
-
 from common.config import ConfigError, RobotConfig
 from common.remap import detect_top_limb
 from robot_edge.camera.base import CameraError

@@ -14,8 +14,6 @@ import math
 import numpy as np
 import pytest
 
-pytest.importorskip("mujoco")
-
 from common.config import GaitConfig, RobotConfig
 from common.gait import GaitCommand, GaitCore
 from robot_edge.sim.config import SimConfig

@@ -4,13 +4,11 @@ from __future__ import annotations
 
 import math
 
+import mujoco
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-pytest.importorskip("mujoco")
-import mujoco
 
 from common.config import ConfigError, ModuleConfig, RobotConfig
 from common.kinematics.module import (

@@ -8,8 +8,6 @@ import math
 import numpy as np
 import pytest
 
-pytest.importorskip("mujoco")
-
 from common.config import RobotConfig
 from common.gait import GaitCommand, GaitCore
 from common.remap import ORIENTATIONS
