@@ -8,6 +8,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
 
 from robot_edge.vision.calibrate import (
     CoverageTracker,
@@ -70,6 +72,35 @@ def test_save_load_round_trip(tmp_path):
         assert np.array_equal(getattr(back, name), getattr(c, name)), name
     assert (back.image_width, back.image_height, back.source, back.created) == (320, 240, "ideal", c.created)
     assert not list(tmp_path.glob("sub/*.tmp*"))  # written atomically
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n_dist=st.sampled_from([4, 5, 8, 14]),
+    size=st.sampled_from([(320, 240), (640, 480), (1280, 720)]),
+)
+def test_any_valid_calibration_survives_the_file_exactly(tmp_path, seed, n_dist, size):
+    rng = np.random.default_rng(seed)
+    f = rng.uniform(100, 1500)
+    cx, cy = rng.uniform(0, size[0]), rng.uniform(0, size[1])
+    k = np.array([[f, 0, cx], [0, f * rng.uniform(0.98, 1.02), cy], [0, 0, 1]])
+    rot, _ = cv2.Rodrigues(rng.normal(0, 0.05, 3))
+    baseline = rng.uniform(0.01, 0.5)
+    t = np.array([[-baseline], [rng.normal(0, 1e-3)], [rng.normal(0, 1e-3)]])
+    d = rng.normal(0, 0.1, (1, n_dist))
+    r1, r2, p1, p2, q, _, _ = cv2.stereoRectify(k, d, k, d, size, rot, t)
+    assume(all(np.all(np.isfinite(m)) for m in (r1, r2, p1, p2, q)))  # random thin-prism terms can break it
+    c = StereoCalibration(image_width=size[0], image_height=size[1], K1=k, D1=d, K2=k, D2=d, R=rot, T=t, R1=r1,
+                          R2=r2, P1=p1, P2=p2, Q=q, rms=float(rng.uniform(0, 1)),
+                          views=int(rng.integers(0, 50)))  # fmt: skip
+    path = tmp_path / f"cal{seed}.yaml"
+    c.save(path)
+    back = StereoCalibration.load(path)
+    for name in ("K1", "D1", "K2", "D2", "R", "T", "R1", "R2", "P1", "P2", "Q"):
+        assert np.array_equal(getattr(back, name), getattr(c, name)), name
+    assert back.rms == c.rms and back.views == c.views
+    assert back.baseline_m == pytest.approx(float(np.linalg.norm(t)), rel=1e-9)  # rectified: |T|, R does not stretch it
 
 
 def test_save_needs_a_yaml_name(tmp_path):
