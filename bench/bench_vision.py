@@ -182,6 +182,7 @@ def main() -> int:
     with w._lock:
         stage = {s: list(v) for s, v in w._stage_ms.items()}
         total = list(w._total_ms)
+        cpu_ms = list(w._cpu_ms)
         sizes = list(w._bytes)
     status = w.status()
     cpu = (ru1.ru_utime - ru0.ru_utime + ru1.ru_stime - ru0.ru_stime) / wall
@@ -202,6 +203,7 @@ def main() -> int:
     for s in pipeline.STAGES:
         print(f"| {s} | {statistics.median(stage[s]):.3f} | {pct(stage[s], 95):.3f} |")
     print(f"| pipeline (split..publish) | {statistics.median(total):.3f} | {pct(total, 95):.3f} |")
+    print(f"| pipeline CPU time of the worker thread | {statistics.median(cpu_ms):.3f} | {pct(cpu_ms, 95):.3f} |")
     print()
     print(f"sustained: {published / wall:.1f} maps/s published over {wall:.1f} s ({published} maps); camera drops "
           f"{cam['drops']} of {cam['position']} frames ({100 * cam['drops'] / max(1, cam['position']):.2f} %)")

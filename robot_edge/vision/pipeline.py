@@ -94,6 +94,7 @@ class VisionWorker:
         # statistics (guarded by _lock)
         self._stage_ms: dict[str, collections.deque[float]] = {s: collections.deque(maxlen=_HISTORY) for s in STAGES}
         self._total_ms: collections.deque[float] = collections.deque(maxlen=_HISTORY)
+        self._cpu_ms: collections.deque[float] = collections.deque(maxlen=_HISTORY)
         self._latency_ms: collections.deque[float] = collections.deque(maxlen=_HISTORY)
         self._done_times: collections.deque[float] = collections.deque(maxlen=_HISTORY)
         self._bytes: collections.deque[int] = collections.deque(maxlen=_HISTORY)
@@ -162,6 +163,7 @@ class VisionWorker:
                 "stage_ms": stage_ms,
                 "pipeline_ms": _median(self._total_ms),
                 "pipeline_p95_ms": _percentile(self._total_ms, 95),
+                "pipeline_cpu_ms": _median(self._cpu_ms),
                 "latency_ms": _median(self._latency_ms),
                 "bytes_per_map": _median(self._bytes),
                 "frames": self._frames,
@@ -192,6 +194,7 @@ class VisionWorker:
         rejected or a stage failed (counted, see :meth:`status`). Used by the thread; tests and benchmarks
         call it directly. Never raises."""
         t0 = time.perf_counter()
+        cpu0 = time.thread_time()
         times = {"grab": grab_ms}
         try:
             left, right = self._split(frame)
@@ -240,6 +243,7 @@ class VisionWorker:
             for stage, seconds in times.items():
                 self._stage_ms[stage].append(seconds * 1e3 if stage != "grab" else seconds)
             self._total_ms.append((t6 - t0) * 1e3)
+            self._cpu_ms.append((time.thread_time() - cpu0) * 1e3)
             self._latency_ms.append((now - frame.capture_time) * 1e3)
             self._done_times.append(now)
             self._bytes.append(len(message))
