@@ -190,12 +190,13 @@ class VisionWorker:
     # -- the pipeline ----------------------------------------------------------------------------------
 
     def process(self, frame: Frame, grab_ms: float = 0.0) -> bytes | None:
-        """Run one frame through split ... publish; return the published message, or None if the frame was
-        rejected or a stage failed (counted, see :meth:`status`). Used by the thread; tests and benchmarks
-        call it directly. Never raises."""
+        """Run one frame through split ... publish; return the encoded message (also when publishing it failed,
+        which is counted), or None if the frame was rejected or a stage failed (counted, see :meth:`status`).
+        ``grab_ms`` is how long the caller waited for the frame. Used by the thread; tests and benchmarks call
+        it directly. Never raises."""
         t0 = time.perf_counter()
         cpu0 = time.thread_time()
-        times = {"grab": grab_ms}
+        seconds = {"grab": grab_ms / 1e3}
         try:
             left, right = self._split(frame)
             t1 = time.perf_counter()
@@ -237,13 +238,15 @@ class VisionWorker:
                 self._publish_errors += 1
                 self._last_error = f"publish: {type(exc).__name__}: {exc}"
         t6 = time.perf_counter()
-        times.update(split=t1 - t0, rectify=t2 - t1, match=t3 - t2, depth=t4 - t3, encode=t5 - t4, publish=t6 - t5)
+        seconds.update(split=t1 - t0, rectify=t2 - t1, match=t3 - t2, depth=t4 - t3, encode=t5 - t4, publish=t6 - t5)
+        cpu_ms = (time.thread_time() - cpu0) * 1e3
+        valid_fraction = float(np.count_nonzero(disparity >= 16 * c.min_disparity)) / disparity.size
         now = time.monotonic()
         with self._lock:
-            for stage, seconds in times.items():
-                self._stage_ms[stage].append(seconds * 1e3 if stage != "grab" else seconds)
+            for stage, value in seconds.items():
+                self._stage_ms[stage].append(value * 1e3)
             self._total_ms.append((t6 - t0) * 1e3)
-            self._cpu_ms.append((time.thread_time() - cpu0) * 1e3)
+            self._cpu_ms.append(cpu_ms)
             self._latency_ms.append((now - frame.capture_time) * 1e3)
             self._done_times.append(now)
             self._bytes.append(len(message))
@@ -251,7 +254,7 @@ class VisionWorker:
             self._published += int(published)
             self._nearest = nearest
             self._nearest_seq = frame.sequence
-            self._valid_fraction = float(np.count_nonzero(disparity >= 16 * c.min_disparity)) / disparity.size
+            self._valid_fraction = valid_fraction
             if self._last_sequence is not None and frame.sequence > self._last_sequence + 1:
                 self._sequence_gaps += frame.sequence - self._last_sequence - 1
             self._last_sequence = frame.sequence
