@@ -299,6 +299,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--config", required=True, help="the robot TOML file (see deploy/robot.example.toml)")
     parser.add_argument("--check", action="store_true", help="validate the configuration and exit")
     parser.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    from robot_edge.recording import add_record_argument  # light: mcap is imported only when recording
+
+    add_record_argument(parser)
     return parser
 
 
@@ -341,8 +344,13 @@ def _run(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         previous[int(sig)] = signal.signal(sig, on_signal)
     status = 0
+    recorder = None
     try:
         service.start()
+        if args.record and service.transport is not None:  # docs/recording.md; never stops the edge
+            from robot_edge.recording import start_recording
+
+            recorder = start_recording(args.record, config.robot_id, service.transport.session)
         while not service.wait(0.5):
             pass
     except (ConfigError, RegulatorError) as exc:
@@ -360,6 +368,8 @@ def _run(args: argparse.Namespace) -> int:
             service.stop()
         finally:
             guard.cancel()
+        if recorder is not None:  # after the robot is at rest: the file ends with the shutdown
+            recorder.close(timeout=3.0)
         for signum, handler in previous.items():
             signal.signal(signum, handler)
     if service.loop is not None and service.loop.errors.items and status == 0:
