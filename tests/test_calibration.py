@@ -315,6 +315,7 @@ def test_command_from_pairs(tmp_path, capsys):
 
 
 @needs_data
+@pytest.mark.slow
 def test_command_live_from_a_replayed_folder(tmp_path, capsys):
     frames = tmp_path / "frames"
     frames.mkdir()
