@@ -669,3 +669,41 @@ def test_progress_bar_on_a_terminal_and_in_a_log() -> None:
     quiet = io.StringIO()
     Progress("x", stream=quiet, enabled=False)(1, 2)
     assert quiet.getvalue() == ""
+
+
+@pytest.mark.slow
+def test_tetra_edge_record_option_writes_a_complete_file(tmp_path: Path) -> None:
+    """`tetra edge --record` in its own process: SIGINT ends the edge at rest and the file is complete."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    port = free_port()
+    config = tmp_path / "edge.toml"
+    config.write_text(f'''robot_id = "clirec"
+[edge]
+control_rate = 100.0
+state_rate = 20.0
+[zenoh]
+listen = ["tcp/127.0.0.1:{port}"]
+multicast_scouting = false
+gossip_scouting = false
+[regulator]
+driver = "lag"
+''')
+    path = tmp_path / "edge.mcap"
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.Popen([sys.executable, "-m", "tetra.cli", "edge", "--config", str(config), "--record", str(path)],
+                            cwd=root, stderr=subprocess.PIPE, text=True)
+    try:
+        assert wait_for(lambda: path.exists() and path.stat().st_size > 2000, timeout=60.0)
+    finally:
+        os.kill(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    recorded, summary = read_all(path)
+    assert summary.complete and "tetra.info" in summary.metadata
+    states = [protocol.decode_state(m.payload()) for m in recorded if m.kind == KIND_STATE]
+    assert states and states[-1].robot_id == "clirec"
+    assert [s.seq for s in states] == sorted(s.seq for s in states)
