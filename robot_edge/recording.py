@@ -412,6 +412,11 @@ class Recorder:
         recorder.close()                                     # or: with Recorder(...).start(s): ...
 
     ``output`` is a path (refused if it exists, unless ``overwrite``) or an open binary stream (tests).
+    ``chunk_size`` (bytes of records) and ``flush_interval`` (s) close a chunk, whichever comes first;
+    ``fsync`` syncs the file at each time-limit flush; ``queue_bytes`` / ``queue_items`` bound the
+    callback -> writer queue (beyond: dropped and counted); ``compression`` is the chunk compression
+    (zstd, lz4, none); ``metadata`` (str -> str) goes into the ``tetra.recording`` metadata record.
+
     :meth:`offer` is the callback body and may be called directly to record without Zenoh. Nothing here
     raises into the caller after :meth:`start`: write errors (a full disk) stop the recording and show in
     :meth:`status`.
