@@ -256,6 +256,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--console-id", help="this console's id (default <hostname>-<pid>)")
     parser.add_argument("--rate", type=float, help="intent rate in Hz (default 50)")
     parser.add_argument("--watch", action="store_true", help="do not ask for control at start")
+    parser.add_argument("--headless", action="store_true",
+                        help="no TUI: run the link and print one status line a second (see console/headless.py)")
+    parser.add_argument("--duration", type=float, help="s, with --headless: stop after this long")
     return parser
 
 
@@ -324,6 +327,10 @@ def main(argv: list[str]) -> int:
         rate_hz=settings.console.rate_hz,
         controls=OperatorControls(want_control=settings.console.take_control),
     )
+    if args.headless:
+        from console.headless import run_headless
+
+        return run_headless(link, sys.stdout, duration=args.duration)
     app = TetraConsole(link, robot_id=settings.console.robot, settings=settings, robot_config=robot_config)
     try:
         app.run()
