@@ -544,10 +544,13 @@ class Recorder:
         """:meth:`open`, then subscribe to the robot's keys and liveliness tokens on ``session``.
 
         The session stays the caller's: :meth:`close` undeclares the subscribers but does not close it.
+        Calling it again with a new session (a console that reconnected) moves the subscriptions there and
+        keeps writing the same file.
         """
         import zenoh
 
         self.open()
+        self._undeclare()
         self._session = session
         self._delete_kind = zenoh.SampleKind.DELETE
         prefix = keys.robot_prefix(self.robot_id)
@@ -571,12 +574,7 @@ class Recorder:
         """
         with self._lock:
             self._closing = True
-        for sub in self._subscribers:
-            try:
-                sub.undeclare()
-            except Exception as exc:  # the session may already be closed; the file matters more
-                log.debug("undeclare failed: %s", exc)
-        self._subscribers.clear()
+        self._undeclare()
         self._accepting = False
         self._closing = True
         self._wake.set()
@@ -586,6 +584,14 @@ class Recorder:
                 log.error("recorder writer did not finish within %.1f s; the file keeps its complete chunks",
                           timeout)
         return self.status()
+
+    def _undeclare(self) -> None:
+        for sub in self._subscribers:
+            try:
+                sub.undeclare()
+            except Exception as exc:  # the session may already be closed; the file matters more
+                log.debug("undeclare failed: %s", exc)
+        self._subscribers.clear()
 
     def __enter__(self) -> Recorder:
         return self.open()

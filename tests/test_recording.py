@@ -209,6 +209,29 @@ def test_zenoh_session_is_recorded_completely_and_in_order(tmp_path: Path, zenoh
     assert encodings[keys.state(ROBOT)]  # the Zenoh encoding travels with the channel
 
 
+def test_recorder_moves_to_a_new_session_and_keeps_one_file(tmp_path: Path) -> None:
+    """A console that reconnects hands the recorder its new session: one file, both sessions' traffic."""
+    import zenoh
+
+    path = tmp_path / "moved.mcap"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with zenoh.open(loopback_config(listen=endpoint)) as publisher:
+        recorder = Recorder(path, ROBOT, flush_interval=0.05)
+        for round_ in range(2):
+            with zenoh.open(loopback_config(connect=endpoint)) as session:
+                recorder.start(session)
+                key = f"{keys.robot_prefix(ROBOT)}/round{round_}"
+                before = recorder.counters.received
+                assert wait_for(lambda key=key, before=before: (publisher.put(key, msgpack.packb({"r": 1})),
+                                                                recorder.counters.received > before)[1])
+        status = recorder.close()
+    assert status["error"] is None
+    recorded, summary = read_all(path)
+    assert summary.complete
+    assert {m.key for m in recorded if m.on_wire} == {f"{keys.robot_prefix(ROBOT)}/round0",
+                                                     f"{keys.robot_prefix(ROBOT)}/round1"}
+
+
 def test_standard_mcap_reader_opens_the_file_with_schemas(tmp_path: Path) -> None:
     from mcap.reader import make_reader
 
