@@ -98,7 +98,9 @@ def _scalars(status: object, limit: int = 32) -> dict[str, str | int | float | b
 class EdgeService:
     """The edge process's parts, started and stopped in a safe order. Tests run it in one process."""
 
-    def __init__(self, config: EdgeConfig, *, driver: RegulatorDriver | None = None) -> None:
+    def __init__(
+        self, config: EdgeConfig, *, driver: RegulatorDriver | None = None, stop_event: threading.Event | None = None
+    ) -> None:
         self.config = config
         self.shared: dict[str, object] = {"robot_id": config.robot_id}
         if config.source is not None:
@@ -111,7 +113,8 @@ class EdgeService:
         self.camera: Any = None
         self.vision: Any = None
         self.camera_status: dict[str, str | int | float | bool | None] = {"status": "not configured"}
-        self.stop_event = threading.Event()
+        self.stop_event = stop_event if stop_event is not None else threading.Event()
+        """Set to stop the service (signal handlers set it, possibly before start)."""
         self._thread: threading.Thread | None = None
         self.started = False
 
@@ -326,6 +329,24 @@ def main(argv: list[str]) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    # Handlers first: a signal that arrives while the configuration loads or the devices open still stops us.
+    stop = threading.Event()
+    previous: dict[int, Callable[[int, FrameType | None], Any] | int | None] = {}
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        log.info("signal %s: stopping", signal.Signals(signum).name)
+        stop.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        previous[int(sig)] = signal.signal(sig, on_signal)
+    try:
+        return _serve(args, stop)
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def _serve(args: argparse.Namespace, stop: threading.Event) -> int:
     try:
         config = EdgeConfig.load(args.config)
     except ConfigError as exc:
@@ -334,23 +355,12 @@ def _run(args: argparse.Namespace) -> int:
     if args.check:
         print(f"tetra edge: {args.config} is valid (robot {config.robot_id}, {config.regulator_driver} regulators)")
         return 0
-    service = EdgeService(config)
-    previous: dict[int, Callable[[int, FrameType | None], Any] | int | None] = {}
-
-    def on_signal(signum: int, _frame: FrameType | None) -> None:
-        log.info("signal %s: stopping", signal.Signals(signum).name)
-        service.stop_event.set()
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        previous[int(sig)] = signal.signal(sig, on_signal)
+    if stop.is_set():
+        return 0  # stopped before anything was opened
+    service = EdgeService(config, stop_event=stop)
     status = 0
-    recorder = None
     try:
         service.start()
-        if args.record and service.transport is not None:  # docs/recording.md; never stops the edge
-            from robot_edge.recording import start_recording
-
-            recorder = start_recording(args.record, config.robot_id, service.transport.session)
         while not service.wait(0.5):
             pass
     except (ConfigError, RegulatorError) as exc:
@@ -368,10 +378,6 @@ def _run(args: argparse.Namespace) -> int:
             service.stop()
         finally:
             guard.cancel()
-        if recorder is not None:  # after the robot is at rest: the file ends with the shutdown
-            recorder.close(timeout=3.0)
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
     if service.loop is not None and service.loop.errors.items and status == 0:
         log.info("last errors: %s", list(service.loop.errors.items))
     return status
