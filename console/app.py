@@ -259,6 +259,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--headless", action="store_true",
                         help="no TUI: run the link and print one status line a second (see console/headless.py)")
     parser.add_argument("--duration", type=float, help="s, with --headless: stop after this long")
+    parser.add_argument("--record", metavar="FILE.mcap", default=None,
+                        help="record every message of this robot to an MCAP file (docs/recording.md)")
     return parser
 
 
@@ -319,6 +321,15 @@ def main(argv: list[str]) -> int:
     except ValueError as exc:
         print(f"tetra console: {exc}", file=sys.stderr)
         return 2
+    recorder = None
+    if args.record:
+        from robot_edge.recording import Recorder, RecordingError  # light: mcap is imported on open
+
+        try:
+            recorder = Recorder(args.record, settings.console.robot).open()
+        except RecordingError as exc:
+            print(f"tetra console: {exc}", file=sys.stderr)
+            return 2
     link = ZenohLink(
         settings.console.robot,
         settings.console.resolved_console_id,
@@ -326,14 +337,19 @@ def main(argv: list[str]) -> int:
         stick,
         rate_hz=settings.console.rate_hz,
         controls=OperatorControls(want_control=settings.console.take_control),
+        recorder=recorder,  # the link moves it onto each session it opens (console/link.py)
     )
-    if args.headless:
-        from console.headless import run_headless
-
-        return run_headless(link, sys.stdout, duration=args.duration)
-    app = TetraConsole(link, robot_id=settings.console.robot, settings=settings, robot_config=robot_config)
     try:
-        app.run()
+        if args.headless:
+            from console.headless import run_headless
+
+            return run_headless(link, sys.stdout, duration=args.duration)
+        app = TetraConsole(link, robot_id=settings.console.robot, settings=settings, robot_config=robot_config)
+        try:
+            app.run()
+        finally:
+            link.close()  # idempotent: the app closed it already unless it failed to start
+        return 0
     finally:
-        link.close()  # idempotent: the app closed it already unless it failed to start
-    return 0
+        if recorder is not None:
+            recorder.close()

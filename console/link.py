@@ -160,8 +160,11 @@ class ZenohLink:
         rate_hz: float = 50.0,
         controls: OperatorControls | None = None,
         clock: Callable[[], float] = time.monotonic,
+        recorder: Any = None,
     ) -> None:
         self.robot_id = keys.check_robot_id(robot_id)
+        # An opened robot_edge.recording.Recorder (--record): moved onto every session this link opens.
+        self.recorder = recorder
         self.console_id = keys.check_robot_id(console_id)
         self.settings = settings
         self.stick = stick
@@ -292,6 +295,12 @@ class ZenohLink:
             raise
         self._session = session
         self._session_state = "open"
+        if self.recorder is not None:
+            try:
+                self.recorder.start(session)  # declares two subscribers; never blocks
+            except Exception as exc:  # recording must not stop the console (docs/recording.md)
+                log.error("not recording: %s", exc)
+                self.recorder = None
 
     def _close_session(self) -> None:
         session, self._session = self._session, None
