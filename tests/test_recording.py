@@ -730,3 +730,35 @@ driver = "lag"
     states = [protocol.decode_state(m.payload()) for m in recorded if m.kind == KIND_STATE]
     assert states and states[-1].robot_id == "clirec"
     assert [s.seq for s in states] == sorted(s.seq for s in states)
+
+
+@pytest.mark.slow
+def test_tetra_console_record_option_records_its_own_intents_and_the_robot(tmp_path: Path) -> None:
+    """`tetra console --headless --record` against an edge in this process: the console's intents (local
+    to its session) and the edge's states are in the file."""
+    import contextlib
+    import io as _io
+
+    from console.app import main as console_main
+    from robot_edge.config import EdgeConfig
+    from robot_edge.service import EdgeService
+
+    robot = "conrec"
+    port = free_port()
+    config = EdgeConfig.from_mapping({
+        "robot_id": robot, "edge": {"control_rate": 100.0, "state_rate": 20.0},
+        "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "multicast_scouting": False, "gossip_scouting": False},
+        "regulator": {"driver": "lag", "tau": 0.0},
+    })
+    path = tmp_path / "console.mcap"
+    with EdgeService(config), contextlib.redirect_stdout(_io.StringIO()):
+        rc = console_main(["--robot", robot, "--connect", f"tcp/127.0.0.1:{port}", "--headless",
+                           "--duration", "3", "--record", str(path)])
+    assert rc == 0
+    recorded, summary = read_all(path)
+    assert summary.complete
+    kinds = {m.kind for m in recorded}
+    assert {"intent", KIND_STATE} <= kinds
+    intents = [protocol.decode_intent(m.payload()) for m in recorded if m.kind == "intent"]
+    assert [i.seq for i in intents] == sorted(i.seq for i in intents) and len(intents) > 20
+    assert console_main(["--robot", robot, "--headless", "--record", str(path)]) == 2  # the file exists
