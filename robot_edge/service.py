@@ -359,8 +359,13 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> int:
         return 0  # stopped before anything was opened
     service = EdgeService(config, stop_event=stop)
     status = 0
+    recorder = None
     try:
         service.start()
+        if args.record and service.transport is not None:  # docs/recording.md; never stops the edge
+            from robot_edge.recording import start_recording
+
+            recorder = start_recording(args.record, config.robot_id, service.transport.session)
         while not service.wait(0.5):
             pass
     except (ConfigError, RegulatorError) as exc:
@@ -378,6 +383,8 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> int:
             service.stop()
         finally:
             guard.cancel()
+        if recorder is not None:  # after the robot is at rest: the file ends with the shutdown
+            recorder.close(timeout=3.0)
     if service.loop is not None and service.loop.errors.items and status == 0:
         log.info("last errors: %s", list(service.loop.errors.items))
     return status
