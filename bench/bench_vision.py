@@ -104,12 +104,20 @@ def main() -> int:
     parser.add_argument("--scale", type=int, default=None, help="map disparity scale, codes per px")
     parser.add_argument("--scenes", type=int, default=60)
     parser.add_argument("--calibration", help="calibration file (default: ideal, with the remap still applied)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="another [vision] key, e.g. --set uniqueness_ratio=0 (value parsed as JSON)")  # fmt: skip
     args = parser.parse_args()
 
     section: dict[str, object] = {}
     for key, value in (("matcher", args.matcher), ("num_threads", args.threads), ("codec", args.codec),
                        ("map_scale", args.scale), ("calibration", args.calibration)):  # fmt: skip
         if value is not None:
+            section[key] = value
+    for item in args.set:
+        key, _, value = item.partition("=")
+        try:
+            section[key] = json.loads(value)
+        except json.JSONDecodeError:
             section[key] = value
     config = VisionConfig.from_mapping(section)
     folder = tempfile.TemporaryDirectory(prefix="bench_vision_")
@@ -218,7 +226,7 @@ def main() -> int:
     print(f"latency capture -> console-decoded over loopback Zenoh: p50 {pct(latencies, 50):.2f} ms, "
           f"p99 {pct(latencies, 99):.2f} ms, max {max(latencies):.2f} ms")  # fmt: skip
     options = (("matcher", args.matcher), ("threads", args.threads), ("codec", args.codec), ("scale", args.scale))
-    extra = " ".join(f"--{k} {v}" for k, v in options if v is not None)
+    extra = " ".join([f"--{k} {v}" for k, v in options if v is not None] + [f"--set {item}" for item in args.set])
     print(f"\nreproduce: .venv/bin/python bench/bench_vision.py --seconds {args.seconds:g} {extra}".rstrip())
     return 0
 
