@@ -48,6 +48,10 @@ def test_forward_stick_crawls_forward_with_little_heading_change(period: float, 
     assert abs(t.heading_change) < math.radians(25.0), t.summary()
     assert abs(t.lateral) < 0.5 * t.forward, t.summary()
     assert t.tipping_events == 0 and t.final_upright > 0.9
+    # The limbs carry the robot: the rear tips leave the floor for part of each cycle (measured 6-15 % of the
+    # time over the spread; the body rolls onto the swinging limb, docs/simulation.md), the straight front
+    # limb stays down.
+    assert np.all(t.lift_fraction[2:] > 0.04) and t.lift_fraction[1] < 0.03, t.lift_fraction
 
 
 @pytest.mark.parametrize(("period", "friction", "stiffness"), SPREAD)
