@@ -32,18 +32,19 @@ a little below the band's low end on low friction. The test holds it to "clearly
 20 s) rather than tuning the model into the band."""
 
 
-def _trial(period: float, friction: float, stiffness: float, command: GaitCommand, seconds: float = 20.0) -> Trial:
+def _trial(period: float, friction: float, stiffness: float, command: GaitCommand, seconds: float = 20.0,
+           sample_every: int = 5) -> Trial:
     base = SimConfig()
     sim_cfg = dataclasses.replace(base, ground_friction=base.ground_friction * friction,
                                   tip_friction=base.tip_friction * friction, limb_stiffness=stiffness)
     robot = RobotConfig(gait=GaitConfig(period=period))
-    return run_gait(Simulation(robot, sim_cfg, threaded=False), command, seconds)
+    return run_gait(Simulation(robot, sim_cfg, threaded=False), command, seconds, sample_every=sample_every)
 
 
 @pytest.mark.parametrize(("period", "friction", "stiffness"), SPREAD)
 def test_forward_stick_crawls_forward_with_little_heading_change(period: float, friction: float,
                                                                  stiffness: float) -> None:
-    t = _trial(period, friction, stiffness, GaitCommand(sigma_y=0.12))
+    t = _trial(period, friction, stiffness, GaitCommand(sigma_y=0.12), sample_every=1)  # contacts every 20 ms
     assert FORWARD_MIN <= t.forward_speed <= SPEED_BAND[1], t.summary()
     assert abs(t.heading_change) < math.radians(25.0), t.summary()
     assert abs(t.lateral) < 0.5 * t.forward, t.summary()
