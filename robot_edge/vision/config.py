@@ -42,7 +42,9 @@ class VisionConfig:
     texture_threshold: int = 10
     """StereoBM: minimum texture (sum of |x-derivative| over the block) for a match; OpenCV's default."""
     uniqueness_ratio: int = 15
-    """%. Margin by which the best match must beat the second best (OpenCV samples use 10-15)."""
+    """%. Margin by which the best match must beat the second best (OpenCV's default for StereoBM). It halves the
+    wrong matches on the synthetic scenes (1.8 % of pixels instead of 4.1 %) and costs about a third of StereoBM's
+    time; 0 switches it off (docs/benchmarks.md)."""
     prefilter_cap: int = 31
     """Clip of the pre-filtered image (OpenCV's default for BM; also used by SGBM)."""
     speckle_window_size: int = 50
