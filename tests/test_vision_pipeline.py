@@ -217,3 +217,49 @@ def test_downsampled_quarter_pixel_maps(scene):
     valid = disparity[~np.isnan(disparity)]
     assert np.all(valid * 4 == np.round(valid * 4))  # quarter-pixel steps
     assert len(message) < 8000
+
+
+def test_maps_cross_zenoh_loopback_and_decode(scene):
+    """The worker's bytes as the edge publishes them (DROP) and a console decodes them, over tcp/127.0.0.1."""
+    import json
+    import socket
+
+    import zenoh
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+    def conf(key: str) -> zenoh.Config:
+        c = zenoh.Config()
+        c.insert_json5("mode", '"peer"')
+        c.insert_json5("scouting/multicast/enabled", "false")
+        c.insert_json5("scouting/gossip/enabled", "false")
+        c.insert_json5(key, json.dumps([endpoint]))
+        return c
+
+    received: list[bytes] = []
+    frames = [frame(scene.merged(), i) for i in range(20)]
+    with zenoh.open(conf("listen/endpoints")) as edge, zenoh.open(conf("connect/endpoints")) as console:
+        sub = console.declare_subscriber("test/vision/disparity", lambda s: received.append(s.payload.to_bytes()))
+        pub = edge.declare_publisher("test/vision/disparity", congestion_control=zenoh.CongestionControl.DROP)
+        deadline = time.monotonic() + 10
+        camera = ScriptedCamera([])
+        worker = VisionWorker(camera, {}, lambda b: pub.put(b))
+        i = 0
+        while not received and time.monotonic() < deadline:  # until the subscription has propagated
+            worker.process(frames[i % len(frames)])
+            i += 1
+            time.sleep(0.05)
+        for k in range(5):
+            worker.process(frame(scene.merged(), 100 + k))
+        while 104 not in [decode_map(m)[0].sequence for m in received] and time.monotonic() < deadline:
+            time.sleep(0.01)
+        sub.undeclare()
+        pub.undeclare()
+    sequences = [decode_map(m)[0].sequence for m in received]
+    batch = [q for q in sequences if q >= 100]
+    assert batch[-1] == 104 and batch == sorted(set(batch))  # in order (DROP may drop, never reorders)
+    header, disparity = decode_map(received[-1])
+    assert disparity.shape == (240, 320)
+    assert header.nearest_m == pytest.approx(2 / 3.6 * 320 * 0.06 / BOX_D, rel=0.03)
