@@ -239,3 +239,29 @@ def test_ground_truth_pose_message_and_publisher() -> None:
     assert publisher.errors == 1 and publisher.sent >= 3
     with pytest.raises(ValueError):
         GroundTruthPublisher(sim, put, rate=0.0)
+
+
+def test_sim_camera_refuses_instead_of_aborting_when_mujoco_has_no_offscreen_backend() -> None:
+    # MuJoCo imported first with no MUJOCO_GL and no display picks GLFW, which would abort the process on the
+    # first render; the camera must turn that into a CameraError.
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "import mujoco\n"
+        "from common.config import RobotConfig\n"
+        "from robot_edge.camera.base import CameraError\n"
+        "from robot_edge.camera.factory import open_camera\n"
+        "from robot_edge.sim.simulation import SHARED_KEY, Simulation\n"
+        "robot = RobotConfig()\n"
+        "camera = open_camera({'driver': 'sim'}, robot, {SHARED_KEY: Simulation(robot, threaded=False)})\n"
+        "try:\n"
+        "    camera.connect()\n"
+        "except CameraError as exc:\n"
+        "    print('refused:', exc)\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, env=env)
+    assert result.returncode == 0, result.stderr
+    assert "refused:" in result.stdout and "MUJOCO_GL=egl" in result.stdout

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+import importlib
 import math
 
-import mujoco
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -26,6 +26,9 @@ from robot_edge.sim.config import SimCameraConfig, SimConfig, split_section
 from robot_edge.sim.model import build_mjcf, compile_model, hinge_angles
 from robot_edge.sim.simulation import Simulation
 from robot_edge.sim.worlds import build_world
+
+# After robot_edge.sim, which chooses MuJoCo's GL backend (EGL without a display) before MuJoCo is imported.
+mujoco = importlib.import_module("mujoco")
 
 pytestmark = pytest.mark.sim
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import os
 import threading
 import time
 from collections.abc import Mapping
@@ -48,6 +49,13 @@ class StereoRenderer:
     def __init__(self, sim: Simulation) -> None:
         import mujoco
 
+        backend = str(getattr(mujoco.GLContext, "__module__", ""))
+        if backend.endswith("glfw") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            # GLFW without a display aborts the whole process instead of raising: refuse first.
+            raise CameraError(
+                "MuJoCo was imported with the GLFW backend and there is no display; set MUJOCO_GL=egl "
+                "before MuJoCo is first imported (robot_edge.sim does this when it is imported first)"
+            )
         self._mj = mujoco
         self.sim = sim
         cfg = sim.camera_config
