@@ -346,6 +346,24 @@ def test_command_show(tmp_path, capsys):
     assert "no such calibration file" in capsys.readouterr().err
 
 
+@needs_data
+@pytest.mark.slow
+def test_command_live_from_the_robot_files_camera_table(tmp_path, capsys):
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i in range(1, 10):
+        pair = [cv2.imread(str(DATA / f"{side}0{i}.jpg"), cv2.IMREAD_GRAYSCALE) for side in ("left", "right")]
+        cv2.imwrite(str(frames / f"f{i}.png"), np.hstack(pair))
+    robot = tmp_path / "robot.toml"
+    robot.write_text(f'[camera]\ndriver = "replay"\npath = "{frames}"\nrealtime = false\n')
+    out = tmp_path / "cal.yaml"
+    assert main(["--live", "--config", str(robot), "--min-views", "20", "-o", str(out)]) == 0
+    assert StereoCalibration.load(out).rms < 0.6
+    (tmp_path / "bad.toml").write_text("[robot]\n")
+    assert main(["--live", "--config", str(tmp_path / "bad.toml")]) == 1
+    assert "no [camera] table" in capsys.readouterr().err
+
+
 def test_command_usage_errors(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["--pairs", str(tmp_path), "--board", "nine"])

@@ -370,6 +370,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--merged", action="store_true", help="with --pairs: the folder holds side-by-side frames")
     parser.add_argument("--device", default="0", help="live: V4L2 index or device path of the stereo camera")
     parser.add_argument("--replay", type=Path, help="live: take frames from a recorded folder or video instead")
+    parser.add_argument("--config", type=Path, metavar="ROBOT_TOML",
+                        help="live: use the camera of this robot file's [camera] table, as the edge does")  # fmt: skip
     parser.add_argument("--board", type=_board, default=(9, 6), help="inner corners COLSxROWS (default 9x6)")
     parser.add_argument("--square", type=float, default=0.025, help="chessboard square side in metres (0.025)")
     parser.add_argument("--alpha", type=float, default=0.0, help="stereoRectify alpha: 0 valid pixels only .. 1 all")
@@ -439,12 +441,31 @@ def _show(path: Path) -> int:
     return 0
 
 
+def _camera_from_config(path: Path) -> Any:
+    """The camera the robot file's ``[camera]`` table describes (through the same factory as the edge)."""
+    import tomllib
+
+    from common.config import RobotConfig
+    from robot_edge.camera import open_camera
+
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise CalibrationFailed(f"{path}: cannot read the robot file ({exc})") from exc
+    section = data.get("camera")
+    if not isinstance(section, dict):
+        raise CalibrationFailed(f"{path}: no [camera] table")
+    return open_camera(section, RobotConfig(), {"config_dir": str(path.parent)})
+
+
 def _live(args: argparse.Namespace) -> CalibrationReport:
     from robot_edge.camera.base import CameraError
 
     camera: Any
     try:
-        if args.replay is not None:
+        if args.config is not None:
+            camera = _camera_from_config(args.config)
+        elif args.replay is not None:
             from robot_edge.camera.replay import ReplayCamera
 
             camera = ReplayCamera(args.replay, realtime=False, loop=False)
