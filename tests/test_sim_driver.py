@@ -265,3 +265,16 @@ def test_sim_camera_refuses_instead_of_aborting_when_mujoco_has_no_offscreen_bac
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, env=env)
     assert result.returncode == 0, result.stderr
     assert "refused:" in result.stdout and "MUJOCO_GL=egl" in result.stdout
+
+
+def test_sim_camera_that_cannot_write_its_calibration_fails_cleanly(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    sim = Simulation(ROBOT, threaded=False)
+    camera = open_camera({"driver": "sim", "calibration_file": str(blocker / "cal.yaml")}, ROBOT, {SHARED_KEY: sim})
+    with pytest.raises(CameraError, match="calibration"):
+        camera.connect()
+    # it let go of the simulation: a driver can still start and stop it
+    with SimRegulatorDriver({}, ROBOT, {SHARED_KEY: sim}):
+        pass
+    assert sim._users == 0

@@ -147,7 +147,12 @@ class SimCamera(Camera):
         # The optics are those of the cameras built into the model; the frame rate and file are this driver's.
         own = self.config
         self.config = dataclasses.replace(sim.camera_config, fps=own.fps, calibration_file=own.calibration_file)
-        self._write_calibration()
+        try:
+            self._write_calibration()
+        except CameraError:
+            self.simulation.release()
+            self.simulation = None
+            raise
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="tetra-sim-camera", daemon=True)
         self._thread.start()
