@@ -9,6 +9,10 @@ When the device disappears (cable pulled, USB reset) reads fail; after ``read_fa
 consecutive failures the capture is released and re-opened every ``reconnect_interval`` s until the device is
 back. ``read()`` meanwhile just times out, and ``status()`` says ``connected: False`` with the reason.
 
+A frame's ``capture_time`` is taken when ``grab()`` returns, i.e. when the driver hands over the buffer: the
+exposure itself was earlier by the USB transfer and at most one frame period (17 ms at 60 fps). V4L2's own buffer
+timestamps (``CAP_PROP_POS_MSEC``) are not used because their clock differs between drivers and backends.
+
 cv2 is imported when the camera connects, not when this module is imported.
 """
 
