@@ -38,6 +38,8 @@ from robot_edge.pacing import Pacer
 log = logging.getLogger(__name__)
 
 MSGPACK = "application/msgpack"
+MAP_CODEC = "application/x-tetra-mapcodec"
+"""Zenoh encoding of the disparity maps: the binary format of common/mapcodec.py, not msgpack."""
 
 
 def zenoh_config(config: EdgeConfig) -> zenoh.Config:
@@ -125,7 +127,7 @@ class EdgeTransport:
                 priority=zenoh.Priority.INTERACTIVE_HIGH, express=True,
             )
             self._disparity_pub = s.declare_publisher(
-                keys.disparity(rid), encoding=MSGPACK, congestion_control=zenoh.CongestionControl.DROP,
+                keys.disparity(rid), encoding=MAP_CODEC, congestion_control=zenoh.CongestionControl.DROP,
                 priority=zenoh.Priority.DATA_LOW,
             )
             self._declared.append(s.declare_subscriber(keys.intent(rid), self._on_intent))
