@@ -44,7 +44,12 @@ class ModuleConfig:
     """m. L, effective length of the module (Sec. II: 240 mm)."""
     radius: float = 0.0125
     """m. r, distance from the centre line to the PMA anchors (eq. 1). Not printed in the paper; the
-    module is 40 mm across and the PMAs sit in the cable carrier's grooves, about 12.5 mm out."""
+    module is 40 mm across and the PMAs sit in the cable carrier's grooves, about 12.5 mm out. Note what
+    follows with the paper's map P = 80 l + 0.5 bar: a PMA that shortens by more than 0.5 / 80 m = 6.25 mm
+    is clipped at 0 bar, which at this radius happens from phi = 0.5 rad (a gait radius of about 0.06 m),
+    so the upper half of the stick range bends the limbs less than commanded (GaitOutput.saturated says
+    so). The whole range fits only for r <= 5.63 mm; in the simulation that smaller radius crawls slower
+    and tips more (docs/simulation.md), so the default stays the physical estimate."""
     diameter: float = 0.040
     """m. Outer diameter of the module (Sec. II: 40 mm)."""
     mass: float = 0.15
