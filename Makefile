@@ -34,7 +34,7 @@ demo: $(STAMP)
 	MUJOCO_GL=egl $(VENV)/bin/tetra demo
 
 bench: $(STAMP)
-	$(PY) bench/bench_gait_tick.py
+	bash bench/run_all.sh
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
