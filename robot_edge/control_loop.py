@@ -18,6 +18,15 @@ One tick (:meth:`ControlLoop.tick`, plain logic driven by the loop's clock, so t
    ramps down (``gait.rho_rate``) to rest, forced to rest after ``edge.stop_timeout``; else the stick;
 5. gait core step (common.gait), then clamp and slew limit (robot_edge.safety.PressureFilter);
 6. the regulator write; a failure latches the e-stop as a fault and the loop keeps commanding rest.
+
+Orientation (limb remapping, Sec. V-E). The gaits run in the orientation the lease holder's intent names,
+unless the edge remapped by itself (``auto_remap``, beyond the paper): another thread, which watches the
+IMU, calls :meth:`ControlLoop.request_remap` with the suggested orientation and the target it was
+computed against; the next tick adopts it only if that target is still the one commanded (a remap the
+operator sent in between wins). The edge's remap then stands until the holder's intents name a *new*
+orientation (the operator remapped: that wins) or name the edge's one (the console adopted it); a
+console that keeps repeating the orientation it sent before the topple does not undo it. Either way the
+gait core brings the robot to rest before the roles switch.
 """
 
 from __future__ import annotations
@@ -203,6 +212,35 @@ class ControlLoop:
         self._state_every = max(1, round(self.settings.control_rate / self.settings.state_rate))
         self.tick_hook: Callable[[TickReport], None] | None = None
         """Called at the end of every tick (tests, benchmarks). Must be quick."""
+        self.remap_override: int | None = None
+        """Orientation the edge remapped to by itself (auto remap), standing until the operator sends a new one."""
+        self.command_orientation = 0
+        """The orientation the last tick commanded the gait core (it switches there once at rest)."""
+        self.auto_remaps = 0
+        """How many edge remaps were adopted (for the state's notice, tests and logs)."""
+        self._remap_lock = threading.Lock()
+        self._remap_request: tuple[int, int, str] | None = None
+        self._holder_orientation: tuple[str, int] | None = None
+
+    # -----------------------------------------------------------------------------------------------
+    # remapping requested by the edge itself (another thread)
+
+    def request_remap(self, orientation: int, based_on: int, notice: str) -> None:
+        """Ask the next tick to remap to ``orientation`` (0..11) by itself (thread-safe, O(1)).
+
+        ``based_on`` is the :attr:`command_orientation` the suggestion was computed against: if the
+        target has changed since (the operator remapped), the request is stale and the tick drops it.
+        ``notice`` becomes the state's notice when the remap is adopted.
+        """
+        if isinstance(orientation, bool) or not isinstance(orientation, int) or not 0 <= orientation < 12:
+            raise ValueError(f"request_remap: orientation = {orientation!r}: expected 0..11")
+        with self._remap_lock:
+            self._remap_request = (orientation, based_on, notice)
+
+    def _take_remap_request(self) -> tuple[int, int, str] | None:
+        with self._remap_lock:
+            request, self._remap_request = self._remap_request, None
+        return request
 
     # -----------------------------------------------------------------------------------------------
     # one tick
@@ -244,6 +282,20 @@ class ControlLoop:
         holder_ok = self.lease.holder is not None and self.active is not None
         self.watchdog_tripped = not holder_ok or age is None or age > self.settings.watchdog
 
+        # The orientation to command: the edge's own remap, else the holder's, else keep the gait's.
+        driving = not self.watchdog_tripped and self.active is not None
+        requested = self.active.orientation if driving and self.active is not None else self.gait_state.orientation
+        request = self._take_remap_request()
+        if request is not None:
+            wanted, based_on, note = request
+            current = self.remap_override if self.remap_override is not None else requested
+            if based_on == current and wanted != current:
+                self.remap_override = wanted
+                self.auto_remaps += 1
+                self.notice = note
+        orientation = self.remap_override if self.remap_override is not None else requested
+        self.command_orientation = orientation
+
         output: GaitOutput | None = None
         rate = self.settings.slew_rate
         if self.estop.latched:
@@ -256,14 +308,14 @@ class ControlLoop:
             if self.watchdog_tripped:
                 if self.stop_since is None:
                     self.stop_since = now
-                command = GaitCommand(orientation=self.gait_state.orientation)
+                command = GaitCommand(orientation=orientation)
             else:
                 self.stop_since = None
                 assert self.active is not None
                 a = self.active
                 command = GaitCommand(
                     sigma_x=a.sigma_x, sigma_y=a.sigma_y, cog_shift=a.cog_shift,  # type: ignore[arg-type]
-                    manoeuvre=a.manoeuvre, orientation=a.orientation,  # type: ignore[arg-type]
+                    manoeuvre=a.manoeuvre, orientation=orientation,  # type: ignore[arg-type]
                 )
             self.gait_state, output = self.gait.step(self.gait_state, command, dt)
             target = output.pressures
@@ -314,6 +366,7 @@ class ControlLoop:
                 self.counters.count(Reason.NOT_HOLDER, slot.count)
             return
         self.lease.touch(cid, slot.received)
+        self._follow_operator_orientation(cid, intent.orientation)
         self.active = intent
         self.active_received = slot.received
         if reset_pressed and self.estop.latched:
@@ -321,6 +374,18 @@ class ControlLoop:
             refusal = self.estop.try_reset(holder=True, estop_pressed=intent.estop, stick_centred=centred,
                                            driver_ok=self.driver_ok)
             self.notice = refusal or f"e-stop reset by console {cid}"
+
+    def _follow_operator_orientation(self, cid: str, orientation: int) -> None:
+        """End the edge's own remap when the holder names a new orientation, or adopts the edge's one."""
+        previous = self._holder_orientation
+        self._holder_orientation = (cid, orientation)
+        if self.remap_override is None:
+            return
+        if orientation == self.remap_override:
+            self.remap_override = None  # the console follows the robot now: nothing left to override
+        elif previous is not None and previous[0] == cid and previous[1] != orientation:
+            self.remap_override = None  # the operator remapped after the edge did: the operator wins
+            self.notice = f"console {cid} remapped to orientation {orientation}"
 
     def _write(self, pressures: np.ndarray) -> None:
         try:

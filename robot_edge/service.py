@@ -7,13 +7,26 @@ Start-up order (each step's failure writes rest pressures and closes what is ope
    held before, the robot starts relaxed);
 3. open Zenoh: intent subscriber, console liveliness, state/disparity publishers, queryables, and the
    robot's liveliness token;
+   With the simulated robot (``shared["simulation"]`` exists once the driver is connected) also the
+   ground-truth pose publisher ``tetra/<id>/sim/pose`` (DROP) and its thread
+   (:class:`robot_edge.sim.ground_truth.GroundTruthPublisher`, ``[sim] pose_rate``);
 4. camera and vision worker if configured and available (else the edge runs without, and says so in
    state: ``devices.camera.status``);
 5. the state publisher and the control thread.
 
+Sensed pose (``state.pose``), computed on the state publisher's thread, never on the control thread (a
+:class:`robot_edge.sim.topple.ToppleMonitor` update costs about 0.1 ms): when the driver offers
+``shared["topple_monitor"]`` and ``shared["imu"]``, each state feeds one IMU sample to the monitor, and the
+state carries the top limb and the suggested orientation of the last time the robot had settled (nil
+before it first settles; a robot still tumbling is never reported as toppled). With the monitor's
+``auto_remap`` on, a settled topple is remapped by the edge itself, once per topple, through
+:meth:`robot_edge.control_loop.ControlLoop.request_remap` (the operator's own remap wins). Without a
+monitor, ``shared["orientation"]`` (R_world_robot) gives both directly.
+
 Shutdown (SIGINT, SIGTERM, a fatal error): the control thread stops and writes rest pressures *first*;
-then the vision worker and camera stop, the Zenoh session closes (the robot's token goes away), and the
-driver closes. If any of that hangs, a guard exits the process after ``EXIT_GUARD`` seconds.
+then the vision worker and camera stop, the ground-truth thread stops, the Zenoh session closes (the
+robot's token goes away), and the driver closes. If any of that hangs, a guard exits the process after
+``EXIT_GUARD`` seconds.
 """
 
 from __future__ import annotations
@@ -117,6 +130,12 @@ class EdgeService:
         """Set to stop the service (signal handlers set it, possibly before start)."""
         self._thread: threading.Thread | None = None
         self.started = False
+        self.ground_truth: Any = None
+        """The :class:`robot_edge.sim.ground_truth.GroundTruthPublisher` while a simulated robot runs."""
+        self.topple: Any = None
+        """The latest :class:`robot_edge.sim.topple.ToppleStatus` (state publisher's thread), or None."""
+        self._settled_pose = PoseStatus()
+        self.pose_errors = 0
 
     # -----------------------------------------------------------------------------------------------
 
@@ -138,6 +157,7 @@ class EdgeService:
                 raise RegulatorError(f"writing rest pressures at start-up failed: {self.loop.errors.items[-1]}")
             self.transport = EdgeTransport(cfg, inbox, info_reply=self._info(), config_reply=self._config_reply())
             self.transport.open()
+            self._start_ground_truth()
             self._start_vision()
             self.publisher = StatePublisher(
                 self.transport.publish_state, self.loop.pacer, cfg.edge.control_rate, self._devices, self._pose
@@ -167,6 +187,28 @@ class EdgeService:
         except BaseException:  # run() already wrote rest; make the service stop
             log.exception("control loop died")
             self.stop_event.set()
+
+    def _start_ground_truth(self) -> None:
+        """The simulated robot's ground-truth pose on ``tetra/<id>/sim/pose`` (only with the sim driver)."""
+        sim = self.shared.get("simulation")
+        if sim is None:
+            return
+        from robot_edge.sim.ground_truth import GroundTruthPublisher  # MuJoCo is loaded already: the sim exists
+
+        assert self.transport is not None
+        self.transport.open_sim_pose()
+        rate = float(getattr(getattr(sim, "config", None), "pose_rate", 20.0))
+        self.ground_truth = GroundTruthPublisher(sim, self.transport.publish_sim_pose, rate)  # type: ignore[arg-type]
+        self.ground_truth.start()
+        log.info("publishing the simulation's ground-truth pose at %.0f Hz", rate)
+
+    def _stop_ground_truth(self) -> None:
+        publisher, self.ground_truth = self.ground_truth, None
+        if publisher is not None:
+            try:
+                publisher.stop()
+            except Exception as exc:
+                log.warning("ground-truth publisher stop failed: %s", exc)
 
     def _start_vision(self) -> None:
         """Camera and vision worker, if configured and installed; never fatal."""
@@ -231,7 +273,12 @@ class EdgeService:
         return DeviceStatus(regulator=name, camera=_scalars(camera), vision=vision)
 
     def _pose(self) -> PoseStatus:
-        """Top limb and suggested orientation from ``shared["orientation"]`` (a callable giving R_world_robot)."""
+        """The sensed pose for the state: from the topple monitor when the driver offers one, else directly
+        from ``shared["orientation"]`` (see the module docstring). Never raises."""
+        monitor = self.shared.get("topple_monitor")
+        imu = self.shared.get("imu")
+        if monitor is not None and callable(imu):
+            return self._monitored_pose(monitor, imu)
         source = self.shared.get("orientation")
         if not callable(source):
             return PoseStatus()
@@ -245,6 +292,33 @@ class EdgeService:
                               suggested_orientation=suggest_orientation(rotation).index)
         except Exception:
             return PoseStatus()
+
+    def _monitored_pose(self, monitor: Any, imu: Callable[[], Any]) -> PoseStatus:
+        """One IMU sample through the topple monitor; the auto remap, if it says so (state thread)."""
+        loop = self.loop
+        if loop is None:
+            return self._settled_pose
+        try:
+            gait_orientation = loop.gait_state.orientation  # an immutable tuple: one consistent read
+            target = loop.command_orientation
+            reading = imu()
+            status = monitor.update(reading.time, reading.rotation, reading.gyro, gait_orientation)
+        except Exception as exc:  # a bad sample is a diagnostic, never a reason to stop publishing state
+            self.pose_errors += 1
+            if self.pose_errors == 1 or self.pose_errors % 100 == 0:
+                log.warning("topple monitor update failed (%d so far): %s", self.pose_errors, exc)
+            return self._settled_pose
+        self.topple = status
+        if status.settled:
+            self._settled_pose = PoseStatus(top_limb=status.top_limb, suggested_orientation=status.suggested)
+        # Only when no remap is under way (target == the gaits' orientation): an operator's remap in
+        # progress is never overridden by a suggestion computed for the old roles.
+        if status.apply and target == gait_orientation:
+            note = (f"auto remap: limb {status.top_limb} on top, orientation {gait_orientation} -> "
+                    f"{status.suggested}")
+            loop.request_remap(status.suggested, target, note)
+            log.info("%s", note)
+        return self._settled_pose
 
     def _info(self) -> bytes:
         cfg = self.config
@@ -263,7 +337,7 @@ class EdgeService:
     # -----------------------------------------------------------------------------------------------
 
     def stop(self) -> None:
-        """Stop in the safe order: control loop (writes rest), vision, Zenoh, driver. Idempotent."""
+        """Stop in the safe order: control loop (writes rest), vision, ground truth, Zenoh, driver. Idempotent."""
         self.stop_event.set()
         thread, self._thread = self._thread, None
         if thread is not None:
@@ -271,6 +345,7 @@ class EdgeService:
         if self.loop is not None and (thread is None or thread.is_alive()):
             self.loop.write_rest()  # the loop never ran, or is stuck: write rest from here
         self._stop_vision()
+        self._stop_ground_truth()
         if self.publisher is not None:
             self.publisher.stop()
             self.publisher = None

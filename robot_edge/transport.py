@@ -10,6 +10,9 @@ Keys come only from :mod:`common.keys`. What the edge declares:
 - publisher ``tetra/<id>/state`` (express, DROP: a late state is worthless), fed by
   :class:`StatePublisher`'s own thread so that encoding never runs on the control thread;
 - publisher ``tetra/<id>/disparity`` (DROP, low priority: a congested link drops maps, never queues them);
+- publisher ``tetra/<id>/sim/pose`` (DROP, low priority), only for a simulated robot:
+  :meth:`EdgeTransport.open_sim_pose` declares it and the ground-truth thread
+  (:class:`robot_edge.sim.ground_truth.GroundTruthPublisher`) puts through :meth:`EdgeTransport.publish_sim_pose`;
 - queryables ``tetra/<id>/q/info`` and ``tetra/<id>/q/config``, answered from a small server thread
   (the callback only queues the query, as the project's rule "never call Zenoh in a callback" wants;
   the thread sleeps on the queue, so it costs nothing between queries).
@@ -84,10 +87,12 @@ class EdgeTransport:
         self._declared: list[Any] = []
         self._state_pub: zenoh.Publisher | None = None
         self._disparity_pub: zenoh.Publisher | None = None
+        self._sim_pose_pub: zenoh.Publisher | None = None
         self._pending_queries: queue.SimpleQueue[zenoh.Query | None] = queue.SimpleQueue()
         self._query_thread: threading.Thread | None = None
         self.callback_errors = 0
         self.disparity_sent = 0
+        self.sim_pose_sent = 0
         self.publish_errors = 0
         self.consoles_alive: set[str] = set()
 
@@ -185,13 +190,36 @@ class EdgeTransport:
             except Exception:
                 self.publish_errors += 1
 
+    def open_sim_pose(self) -> None:
+        """Declare the ground-truth pose publisher (a simulated robot only; call after :meth:`open`)."""
+        if self.session is None:
+            raise RuntimeError("open_sim_pose: the Zenoh session is not open")
+        if self._sim_pose_pub is not None:
+            return
+        pub = self.session.declare_publisher(
+            keys.sim_pose(self.robot_id), encoding=MSGPACK, congestion_control=zenoh.CongestionControl.DROP,
+            priority=zenoh.Priority.DATA_LOW,
+        )
+        self._declared.append(pub)
+        self._sim_pose_pub = pub
+
+    def publish_sim_pose(self, payload: bytes) -> None:
+        """Put one encoded ground-truth pose (never blocks; dropped under congestion)."""
+        pub = self._sim_pose_pub
+        if pub is not None:
+            try:
+                pub.put(payload)
+                self.sim_pose_sent += 1
+            except Exception:
+                self.publish_errors += 1
+
     def close(self) -> None:
         """Undeclare everything (the robot's liveliness token goes with it) and close the session."""
         if self._query_thread is not None:
             self._pending_queries.put(None)
             self._query_thread.join(timeout=1.0)
             self._query_thread = None
-        self._state_pub = self._disparity_pub = None
+        self._state_pub = self._disparity_pub = self._sim_pose_pub = None
         session, self.session = self.session, None
         declared, self._declared = self._declared, []
         for entity in reversed(declared):

@@ -16,9 +16,9 @@ import dataclasses
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any
 
-from common.config import ConfigError, check_range
+from common.config import ConfigError, check_range, dataclass_from_mapping
 
 WORLD_NAMES = ("carpet", "obstacle_course", "ledge")
 """Worlds :mod:`robot_edge.sim.worlds` can build (chosen by ``world`` in the configuration)."""
@@ -72,6 +72,9 @@ class SimConfig:
     paper, where the operator confirms the suggested remap). Used by :class:`robot_edge.sim.topple.ToppleMonitor`."""
     realtime_factor: float = 1.0
     """Simulated seconds per wall second when the simulation runs on its own thread (1 = real time)."""
+    pose_rate: float = 20.0
+    """Hz (wall clock). Rate at which the edge publishes the ground-truth pose on ``tetra/<id>/sim/pose``
+    (:class:`robot_edge.sim.ground_truth.GroundTruthPublisher`; recordings and ``tetra demo`` use it)."""
 
     def __post_init__(self) -> None:
         if self.world not in WORLD_NAMES:
@@ -92,6 +95,7 @@ class SimConfig:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int):
             raise ConfigError(f"sim.seed = {self.seed!r}: expected an integer")
         check_range("sim.realtime_factor", self.realtime_factor, 0.01, 100.0)
+        check_range("sim.pose_rate", self.pose_rate, 0.0, 1000.0, lo_open=True)
         if not isinstance(self.auto_remap, bool):
             raise ConfigError(f"sim.auto_remap = {self.auto_remap!r}: expected true or false")
 
@@ -108,7 +112,7 @@ class SimConfig:
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], *, ignore: Iterable[str] = DRIVER_KEYS) -> SimConfig:
         """Build from a TOML table; keys in ``ignore`` are skipped, other unknown keys are errors."""
-        return _from_mapping(cls, data, "sim", ignore)
+        return dataclass_from_mapping(cls, data, "sim.", ignore=ignore)
 
 
 @dataclass(frozen=True)
@@ -161,21 +165,11 @@ class SimCameraConfig:
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], *, ignore: Iterable[str] = DRIVER_KEYS) -> SimCameraConfig:
         """Build from a TOML table; keys in ``ignore`` are skipped, other unknown keys are errors."""
-        return _from_mapping(cls, data, "camera", ignore)
+        return dataclass_from_mapping(cls, data, "camera.", ignore=ignore)
 
 
-T = TypeVar("T")
 
 
-def _from_mapping(cls: type[T], data: Mapping[str, Any], prefix: str, ignore: Iterable[str]) -> T:
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"{prefix}: expected a table, got {data!r}")
-    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    skipped = set(ignore)
-    unknown = sorted(set(data) - names - skipped)
-    if unknown:
-        raise ConfigError(f"unknown key '{prefix}.{unknown[0]}'; known keys: {', '.join(sorted(names))}")
-    return cls(**{k: v for k, v in data.items() if k in names})
 
 
 def split_section(section: Mapping[str, Any]) -> tuple[SimConfig, SimCameraConfig]:
