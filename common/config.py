@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
@@ -217,7 +217,7 @@ class RobotConfig:
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> RobotConfig:
         """Build from a parsed TOML table ``{"module": {...}, "gait": {...}, ...}``; unknown keys are errors."""
-        return _build(cls, data, "")
+        return dataclass_from_mapping(cls, data)
 
     def to_mapping(self) -> dict[str, Any]:
         """The configuration as plain dicts (for the config queryable and for TOML round trips)."""
@@ -227,20 +227,39 @@ class RobotConfig:
 T = TypeVar("T")
 
 
-def _build(cls: type[T], data: Mapping[str, Any], prefix: str) -> T:
-    """Instantiate dataclass ``cls`` from ``data``, recursing into nested dataclass fields."""
+def dataclass_from_mapping(
+    cls: type[T],
+    data: object,
+    prefix: str = "",
+    *,
+    error: type[Exception] = ConfigError,
+    ignore: Iterable[str] = (),
+) -> T:
+    """Instantiate dataclass ``cls`` from a parsed TOML table, the one way every configuration is read.
+
+    Nested dataclass fields (those with a dataclass ``default_factory``) are built from sub-tables,
+    lists become tuples for tuple-valued fields (the dataclasses are frozen), keys in ``ignore`` are
+    skipped, and any other unknown key raises ``error`` naming it with its dotted ``prefix`` (e.g.
+    ``"gait."``), so a typo never silently falls back to a default. Range checks are the dataclasses'
+    own ``__post_init__``.
+    """
+    where = prefix.rstrip(".") or "config"
     if not isinstance(data, Mapping):
-        raise ConfigError(f"{prefix.rstrip('.') or 'config'}: expected a table, got {data!r}")
+        raise error(f"{where}: expected a table, got {data!r}")
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    unknown = sorted(set(data) - set(fields))
+    unknown = sorted(set(data) - set(fields) - set(ignore))
     if unknown:
-        raise ConfigError(f"unknown key '{prefix}{unknown[0]}'; known keys: {', '.join(sorted(fields))}")
+        raise error(f"unknown key '{prefix}{unknown[0]}'; known keys: {', '.join(sorted(fields))}")
     kwargs: dict[str, Any] = {}
     for name, value in data.items():
+        if name not in fields:
+            continue
         f = fields[name]
         nested = f.default_factory if f.default_factory is not dataclasses.MISSING else None
         if nested is not None and dataclasses.is_dataclass(nested):
-            kwargs[name] = _build(nested, value, f"{prefix}{name}.")
+            kwargs[name] = dataclass_from_mapping(nested, value, f"{prefix}{name}.", error=error)
+        elif isinstance(value, list) and isinstance(f.default, tuple):
+            kwargs[name] = tuple(value)  # a tuple-valued field of a frozen dataclass; anything else keeps its type
         else:
             kwargs[name] = value
     return cls(**kwargs)

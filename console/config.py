@@ -69,8 +69,9 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
+from common.config import dataclass_from_mapping
 from common.keys import check_robot_id
 
 INPUT_KINDS = ("keyboard", "gamepad", "daq", "replay")
@@ -309,7 +310,7 @@ class ConsoleConfig:
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> ConsoleConfig:
         """Build from a parsed TOML document; unknown keys raise :class:`ConsoleConfigError`."""
-        return _build(cls, data, "")
+        return dataclass_from_mapping(cls, data, error=ConsoleConfigError)
 
     @classmethod
     def load(cls, path: str | Path) -> ConsoleConfig:
@@ -333,24 +334,3 @@ class ConsoleConfig:
         return dataclasses.replace(self, **sections)
 
 
-T = TypeVar("T")
-
-
-def _build(cls: type[T], data: Mapping[str, Any], prefix: str) -> T:
-    if not isinstance(data, Mapping):
-        raise ConsoleConfigError(f"{prefix.rstrip('.') or 'config'}: expected a table, got {data!r}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        raise ConsoleConfigError(f"unknown key '{prefix}{unknown[0]}'; known keys: {', '.join(sorted(fields))}")
-    kwargs: dict[str, Any] = {}
-    for name, value in data.items():
-        f = fields[name]
-        nested = f.default_factory if f.default_factory is not dataclasses.MISSING else None
-        if nested is not None and dataclasses.is_dataclass(nested):
-            kwargs[name] = _build(nested, value, f"{prefix}{name}.")
-        elif isinstance(value, list):
-            kwargs[name] = tuple(value)
-        else:
-            kwargs[name] = value
-    return cls(**kwargs)

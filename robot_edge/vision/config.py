@@ -6,12 +6,11 @@ where it gives values, and otherwise OpenCV's usual values with the reason in th
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Final
 
-from common.config import ConfigError, check_range
+from common.config import ConfigError, check_range, dataclass_from_mapping
 from common.mapcodec import MAX_DOWNSAMPLE, SCALES, Codec
 from robot_edge.vision.calibration import NOMINAL_SENSOR_WIDTH_MM, PAPER_BASELINE_M, PAPER_FOCAL_MM
 
@@ -151,16 +150,7 @@ class VisionConfig:
         """Build from the parsed ``[vision]`` table; unknown keys are errors (a typo never falls back)."""
         if data is None:
             return cls()
-        if not isinstance(data, Mapping):
-            raise ConfigError(f"[vision] must be a table, got {data!r}")
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ConfigError(f"unknown key 'vision.{unknown[0]}'; known keys: {', '.join(sorted(known))}")
-        kwargs = dict(data)
-        if "window" in kwargs and isinstance(kwargs["window"], list | tuple):
-            kwargs["window"] = tuple(kwargs["window"])
-        return cls(**kwargs)
+        return dataclass_from_mapping(cls, data, "vision.")
 
 
 def _int(key: str, value: Any, lo: int, hi: int) -> None:
