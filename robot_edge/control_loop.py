@@ -238,6 +238,8 @@ class ControlLoop:
             self._remap_request = (orientation, based_on, notice)
 
     def _take_remap_request(self) -> tuple[int, int, str] | None:
+        if self._remap_request is None:  # the usual case, without the lock (reading one attribute is atomic)
+            return None
         with self._remap_lock:
             request, self._remap_request = self._remap_request, None
         return request
