@@ -29,7 +29,7 @@ import pytest
 import zenoh
 
 from common import keys
-from common.config import RobotConfig
+from common.config import ConfigError, RobotConfig
 from common.protocol import Intent, RobotState, decode_state, encode_intent
 from common.remap import ORIENTATIONS
 from robot_edge.config import EdgeConfig
@@ -468,3 +468,15 @@ def test_auto_remap_applies_the_suggestion_once_and_the_operator_still_wins(sim_
     wait_for(lambda: console.state_count() > seen + 40, "40 more states")
     state = console.latest_state()
     assert state is not None and state.gait.orientation == other and service.loop.auto_remaps == 1
+
+
+@pytest.mark.parametrize("bad", [0.0, -5.0, 2000.0, math.nan, "fast", True])
+def test_a_bad_pose_rate_is_a_config_error_naming_the_key(bad: Any) -> None:
+    config = EdgeConfig.from_mapping({
+        "robot_id": ROBOT_ID,
+        "zenoh": {"listen": [f"tcp/127.0.0.1:{free_port()}"], "multicast_scouting": False, "gossip_scouting": False},
+        "regulator": {"driver": "sim"},
+        "sim": {"pose_rate": bad},
+    })
+    with pytest.raises(ConfigError, match=r"sim\.pose_rate"):
+        EdgeService(config).start()  # refused while building the driver: nothing is opened
