@@ -36,6 +36,10 @@ def test_summary_measures_path_heading_and_topples() -> None:
     assert net == pytest.approx(math.sqrt(2), rel=1e-9)
     assert summary.heading_change() == pytest.approx(math.pi / 2)
     assert summary.topples() == 1
+    # sway: 10 Hz back-and-forth of 1 cm on top of the quarter circle is not travel
+    swaying = Summary(poses=[(t / 10, math.sin(math.pi / 20 * t / 10) + 0.01 * (t % 2), 0.0, 0.0, 1)
+                             for t in range(101)])
+    assert swaying.distance()[0] == pytest.approx(math.sin(math.pi / 2), rel=0.02)
     assert summary.complete()
     summary.round_trips = [0.010] * 99 + [0.050]
     assert "p50 10.0 ms, p99 50.0 ms" in summary.report()

@@ -14,6 +14,7 @@ online, control held, states and maps received), 1 otherwise.
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import os
 import signal
@@ -132,23 +133,33 @@ class Summary:
     rejected: dict[str, int] = field(default_factory=dict)
     last_error: str | None = None
 
-    def distance(self) -> tuple[float, float]:
-        """(path length, net displacement) in m over the ground-truth poses."""
+    def distance(self, every: float = 1.0) -> tuple[float, float]:
+        """(path length, net displacement) in m over the ground-truth poses.
+
+        The path is measured between poses at least ``every`` s apart: the hub sways back and forth
+        within each gait cycle, and summing that sway at the pose rate would count it as travel.
+        """
         if len(self.poses) < 2:
             return 0.0, 0.0
-        path = sum(math.dist(a[1:3], b[1:3]) for a, b in zip(self.poses, self.poses[1:], strict=False))
+        kept = [self.poses[0]]
+        for pose in self.poses[1:]:
+            if pose[0] - kept[-1][0] >= every:
+                kept.append(pose)
+        if kept[-1] is not self.poses[-1]:
+            kept.append(self.poses[-1])
+        path = sum(math.dist(a[1:3], b[1:3]) for a, b in itertools.pairwise(kept))
         return path, math.dist(self.poses[0][1:3], self.poses[-1][1:3])
 
     def heading_change(self) -> float:
         """rad, unwrapped, last minus first."""
         total = 0.0
-        for a, b in zip(self.poses, self.poses[1:], strict=False):
+        for a, b in itertools.pairwise(self.poses):
             total += math.remainder(b[3] - a[3], math.tau)
         return total
 
     def topples(self) -> int:
         """Number of times the limb on top changed."""
-        return sum(1 for a, b in zip(self.poses, self.poses[1:], strict=False) if a[4] != b[4])
+        return sum(1 for a, b in itertools.pairwise(self.poses) if a[4] != b[4])
 
     def complete(self) -> bool:
         return self.robot_online and self.control_held and self.states > 0
