@@ -13,6 +13,8 @@ Rules that need the robot's state (the newest ``RobotState``):
   the robot has not moved, so the console's remap stands and is sent with its "take"). Before the first
   state arrives nothing is sent at all (:meth:`OperatorControls.ready`), so a console that starts never
   remaps a toppled robot back to "as built".
+- While this console holds the lease and the robot reports a new orientation it did not ask for (the
+  edge's automatic remap after a topple, ``[sim] auto_remap``), the console adopts it.
 - Control: ``want_control`` asks for the lease ("take") until the state names this console as holder,
   then "keep"; giving it up sends "release" until the state shows someone else or nobody.
 - Reset: a rising edge of ``reset`` for ``RESET_INTENTS`` intents, sent with the e-stop released and the
@@ -62,6 +64,7 @@ class OperatorControls:
         self._manoeuvre: str | None = None
         self._want_control = want_control
         self._held_last = False  # this console was the last lease holder it saw
+        self._last_reported: int | None = None  # the orientation in the previous state
         self.sigma_limit = 0.12
         """Largest |sigma| sent: the robot's ``joystick.sigma_max`` once known (the edge rejects more)."""
 
@@ -139,9 +142,16 @@ class OperatorControls:
                     self._held_last = True
                 elif holder is not None or not self._want_control:
                     self._held_last = False
+                reported = state.gait.orientation
                 if not self._adopted or not (mine or self._held_last):
-                    self._orientation = state.gait.orientation
+                    self._orientation = reported
                     self._adopted = True
+                elif mine and self._last_reported is not None and reported not in (self._last_reported,
+                                                                                  self._orientation):
+                    # The robot changed its orientation by itself (the edge's automatic remap after a
+                    # topple): adopt it, so that choosing the old orientation again is a change the edge sees.
+                    self._orientation = reported
+                self._last_reported = reported
             # ask until granted / give up until gone; otherwise leave the lease alone
             control = ("keep" if mine else "take") if self._want_control else ("release" if mine else "keep")
             resetting = self._reset_left > 0

@@ -107,6 +107,18 @@ def test_orientation_follows_the_robot_until_this_console_holds_control() -> Non
     assert build(c, s=state(holder=ME, orientation=9)).orientation == 9
 
 
+def test_an_automatic_remap_by_the_edge_is_adopted_so_the_old_orientation_can_be_chosen_again() -> None:
+    c = OperatorControls()
+    assert build(c, s=state(holder=ME, orientation=0)).orientation == 0
+    # the robot toppled and the edge remapped it to 4 while this console held control
+    assert build(c, s=state(holder=ME, orientation=4)).orientation == 4
+    assert build(c, s=state(holder=ME, orientation=4)).orientation == 4
+    # the operator disagrees and goes back to as-built: that is a change the edge sees, and it sticks
+    c.set_orientation(0)
+    assert build(c, s=state(holder=ME, orientation=4)).orientation == 0
+    assert build(c, s=state(holder=ME, orientation=0)).orientation == 0
+
+
 def test_a_restarted_edge_gets_the_holders_orientation_back() -> None:
     c = OperatorControls()
     build(c, s=state(holder=ME, orientation=0))
