@@ -16,7 +16,7 @@ from console.input.daq import DaqStick
 from console.input.gamepad import GamepadStick
 from console.input.keyboard import KeyboardStick, advance
 from console.input.replay import ReplayStick, TrackError, TrackPoint, load_track
-from tests.fakes import fake_evdev, fake_nidaqmx_ai
+from tests.fakes import fake_evdev, fake_nidaqmx
 
 JOY = JoystickConfig()
 S = JOY.sigma_max
@@ -200,21 +200,20 @@ def test_gamepad_without_evdev_says_how_to_install(monkeypatch: pytest.MonkeyPat
 
 # -- DAQ trimpots (fake nidaqmx) ----------------------------------------------------------------------
 @pytest.fixture
-def rig(monkeypatch: pytest.MonkeyPatch) -> fake_nidaqmx_ai.Rig:
-    for name in ("nidaqmx", "nidaqmx.constants", "nidaqmx.errors"):
+def rig(monkeypatch: pytest.MonkeyPatch) -> fake_nidaqmx.Rig:
+    for name in ("nidaqmx", "nidaqmx.constants", "nidaqmx.errors", "nidaqmx.system"):
         monkeypatch.delitem(sys.modules, name, raising=False)
-    rig = fake_nidaqmx_ai.install()
+    rig = fake_nidaqmx.install()
     yield rig
-    for name in ("nidaqmx", "nidaqmx.constants", "nidaqmx.errors"):
-        sys.modules.pop(name, None)
+    fake_nidaqmx.uninstall()
 
 
-def test_daq_maps_one_to_five_volts_through_the_joystick_map(rig: fake_nidaqmx_ai.Rig) -> None:
+def test_daq_maps_one_to_five_volts_through_the_joystick_map(rig: fake_nidaqmx.Rig) -> None:
     rig.volts.update({"Dev1/ai0": 3.0, "Dev1/ai1": 3.0})
     stick = DaqStick(JOY, DaqConfig())
     stick.open()
     assert {c["physical"] for c in rig.channels} == {"Dev1/ai0", "Dev1/ai1"}
-    assert all(c["terminal"] is fake_nidaqmx_ai.TerminalConfiguration.RSE for c in rig.channels)
+    assert all(c["terminal"] is fake_nidaqmx.TerminalConfiguration.RSE for c in rig.channels)
     centre = stick.read(0.0)
     assert centre.ok and centre.active == (pytest.approx(0.0), pytest.approx(0.0))
     rig.volts.update({"Dev1/ai0": 5.0, "Dev1/ai1": 1.0})
@@ -230,7 +229,7 @@ def test_daq_maps_one_to_five_volts_through_the_joystick_map(rig: fake_nidaqmx_a
     assert all(t.closed for t in rig.tasks)
 
 
-def test_daq_open_wiper_is_a_fault_not_full_deflection(rig: fake_nidaqmx_ai.Rig) -> None:
+def test_daq_open_wiper_is_a_fault_not_full_deflection(rig: fake_nidaqmx.Rig) -> None:
     rig.volts.update({"Dev1/ai0": 0.0, "Dev1/ai1": 5.0})  # x wiper open: 0 V
     stick = DaqStick(JOY, DaqConfig())
     stick.open()
@@ -238,7 +237,7 @@ def test_daq_open_wiper_is_a_fault_not_full_deflection(rig: fake_nidaqmx_ai.Rig)
     assert not sample.ok and sample.active == (0.0, 0.0) and "fault" in sample.status
 
 
-def test_daq_switch_is_the_deadman_and_inversion_applies(rig: fake_nidaqmx_ai.Rig) -> None:
+def test_daq_switch_is_the_deadman_and_inversion_applies(rig: fake_nidaqmx.Rig) -> None:
     rig.volts.update({"Dev1/ai0": 5.0, "Dev1/ai1": 5.0})
     stick = DaqStick(JOY, DaqConfig(switch_line="Dev1/port0/line0", invert_x=True))
     stick.open()
@@ -249,7 +248,7 @@ def test_daq_switch_is_the_deadman_and_inversion_applies(rig: fake_nidaqmx_ai.Ri
     assert sample.active == (pytest.approx(-S), pytest.approx(S))
 
 
-def test_daq_read_failure_centres_and_recovers(rig: fake_nidaqmx_ai.Rig) -> None:
+def test_daq_read_failure_centres_and_recovers(rig: fake_nidaqmx.Rig) -> None:
     rig.volts.update({"Dev1/ai0": 5.0, "Dev1/ai1": 3.0})
     stick = DaqStick(JOY, DaqConfig())
     stick.open()
@@ -261,7 +260,7 @@ def test_daq_read_failure_centres_and_recovers(rig: fake_nidaqmx_ai.Rig) -> None
     assert recovered.ok and recovered.sigma_x == pytest.approx(S)
 
 
-def test_daq_missing_device_is_reported(rig: fake_nidaqmx_ai.Rig) -> None:
+def test_daq_missing_device_is_reported(rig: fake_nidaqmx.Rig) -> None:
     stick = DaqStick(JOY, DaqConfig(channel_x="Dev9/ai0", channel_y="Dev9/ai1"))
     stick.open()
     sample = stick.read(0.0)
