@@ -59,10 +59,12 @@ world = "{world}"
 CAMERA_SECTION = """\
 [camera]
 driver = "sim"
+calibration_file = "{calibration}"   # the simulated camera writes its exact calibration here
 
 [vision]
 matcher = "bm"
 block_size = 21
+calibration = "{calibration}"
 """
 
 WORLDS = ("obstacle_course", "carpet", "ledge")
@@ -82,8 +84,8 @@ def free_port() -> int:
 def write_edge_config(folder: Path, robot_id: str, endpoint: str, world: str, camera: bool) -> Path:
     """The demo's robot TOML in ``folder``."""
     path = folder / "robot.toml"
-    path.write_text(EDGE_CONFIG.format(robot_id=robot_id, endpoint=endpoint, world=world,
-                                       camera=CAMERA_SECTION if camera else ""))
+    section = CAMERA_SECTION.format(calibration=folder / "sim-calibration.yaml") if camera else ""
+    path.write_text(EDGE_CONFIG.format(robot_id=robot_id, endpoint=endpoint, world=world, camera=section))
     return path
 
 
