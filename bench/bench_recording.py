@@ -2,8 +2,17 @@
 
 A real EdgeService (lag regulators, 100 Hz control, state at 100 Hz) runs in this process, a console in
 a subprocess drives it forward at 50 Hz, and a thread publishes 60 disparity maps per second through the
-edge's own transport (the vision worker's path, without the image work). Phases alternate: recording
-off, recording on (a Recorder on the edge's session, exactly the ``--record`` hook), off, on, ...
+edge's own transport (the vision worker's path, without the image work). Phases alternate, one round
+being one phase of each mode:
+
+- ``off``: no recording;
+- ``tap``: the ``tetra edge --record`` path: a Recorder opened with ``recording.open_recording`` and
+  handed to the edge's transport (``EdgeTransport.recorder``), which offers it every state and map it
+  puts and every intent it receives, in-process;
+- ``subscriber``: a Recorder subscribed to ``tetra/<id>/**`` on the edge's session
+  (``Recorder.start(session)``, how ``tetra record`` and ``tetra console --record`` record, and how the
+  edge's ``--record`` did before): Zenoh delivers every sample a second time inside the edge.
+
 For each phase: the process's CPU share, the recorder writer thread's CPU share (from
 /proc/self/task), the control loop's period error and its lateness against the ideal tick grid
 (p50/p99/max) and overruns. The goal (issue 8): recording costs <= 5 % of one core and never delays a
@@ -11,8 +20,8 @@ control tick (the on/off ratios of the timing figures stay near 1).
 
 It also measures the alternative map format (a foxglove.CompressedImage PNG per map) on the same maps.
 
-    .venv/bin/python bench/bench_recording.py            # 6 x (off, on), 4 s each
-    .venv/bin/python bench/bench_recording.py --phase 10 --rounds 10
+    .venv/bin/python bench/bench_recording.py            # 6 x (off, tap, subscriber), 4 s each
+    .venv/bin/python bench/bench_recording.py --phase 10 --rounds 10 --modes off,tap
 """
 
 from __future__ import annotations
@@ -35,7 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from common import mapcodec
 from robot_edge.config import EdgeConfig
-from robot_edge.recording import Recorder, RecordingSummary, read_recording
+from robot_edge.recording import Recorder, RecordingSummary, open_recording, read_recording
 from robot_edge.service import EdgeService
 
 ROBOT = "benchrec"
@@ -142,10 +151,15 @@ def map_formats(maps: list[bytes], repeats: int = 300) -> list[tuple[str, float,
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--phase", type=float, default=4.0, help="seconds per phase")
-    parser.add_argument("--rounds", type=int, default=6, help="number of (off, on) pairs")
+    parser.add_argument("--rounds", type=int, default=6, help="number of rounds (one phase of each mode)")
+    parser.add_argument("--modes", default="off,tap,subscriber",
+                        help="comma-separated phases of a round: off, tap (the edge's --record), subscriber")
     parser.add_argument("--map-rate", type=float, default=60.0)
     parser.add_argument("--state-rate", type=float, default=100.0)
     args = parser.parse_args()
+    modes = [m.strip() for m in args.modes.split(",") if m.strip()]
+    if not modes or any(m not in ("off", "tap", "subscriber") for m in modes) or "off" not in modes:
+        parser.error(f"--modes {args.modes!r}: expected off plus any of tap, subscriber")
 
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
@@ -170,7 +184,7 @@ def main() -> int:
         return timing
 
     service.loop.pacer.wait = timed_wait  # type: ignore[method-assign]
-    total = 2 * args.rounds * args.phase + 3.0
+    total = len(modes) * args.rounds * args.phase + 3.0
     console = subprocess.Popen([sys.executable, "-c", CONSOLE.format(
         root=str(Path(__file__).resolve().parents[1]), endpoint=endpoint, robot=ROBOT, duration=total + 5.0)])
 
@@ -195,10 +209,16 @@ def main() -> int:
     tmp = Path(tempfile.mkdtemp(prefix="bench_recording_"))
     try:
         for r in range(args.rounds):
-            for recording in (False, True):
-                recorder = None
-                if recording:
-                    recorder = Recorder(tmp / f"run{r}.mcap", ROBOT).start(service.transport.session)
+            for mode in modes:
+                recording = mode != "off"
+                recorder: Recorder | None = None
+                file = tmp / f"run{r}-{mode}.mcap"
+                if mode == "tap":  # exactly what tetra edge --record does, minus the start-up replies
+                    recorder = open_recording(file, ROBOT)
+                    assert recorder is not None
+                    service.transport.recorder = recorder
+                elif mode == "subscriber":
+                    recorder = Recorder(file, ROBOT).start(service.transport.session)
                 overruns0 = service.loop.pacer.overruns
                 n0, l0 = len(ticks), len(lateness)
                 cpu0, wall0 = time.process_time(), time.monotonic()
@@ -209,7 +229,8 @@ def main() -> int:
                 cpu = time.process_time() - cpu0
                 wcpu = thread_cpu(native) - wcpu0
                 now = np.asarray(ticks[n0:])
-                row: dict[str, Any] = {"recording": recording, "cpu": cpu / wall, "writer_cpu": wcpu / wall,
+                row: dict[str, Any] = {"mode": mode, "recording": recording, "cpu": cpu / wall,
+                                       "writer_cpu": wcpu / wall,
                                        "overruns": service.loop.pacer.overruns - overruns0}
                 err = np.abs(np.diff(now) - period)
                 late = np.asarray(lateness[l0:])
@@ -217,14 +238,15 @@ def main() -> int:
                 row["err"] = percentiles(err)
                 row["late"] = percentiles(row["late_all"])
                 if recorder is not None:
+                    service.transport.recorder = None
                     status = recorder.close()
                     summary = RecordingSummary()
-                    count = sum(1 for _ in read_recording(tmp / f"run{r}.mcap", summary=summary))
-                    size = (tmp / f"run{r}.mcap").stat().st_size
+                    count = sum(1 for _ in read_recording(file, summary=summary))
+                    size = file.stat().st_size
                     row.update(messages=count, dropped=status["dropped"], file_mb_s=size / wall / 1e6,
                                in_mb_s=status["bytes_in"] / wall / 1e6, complete=summary.complete)
                 rows.append(row)
-                print(f"round {r} recording={'on ' if recording else 'off'} cpu {row['cpu'] * 100:5.1f} % "
+                print(f"round {r} {mode:10s} cpu {row['cpu'] * 100:5.1f} % "
                       f"writer {row['writer_cpu'] * 100:4.1f} % period error p50/p99/max "
                       f"{row['err'][0] * 1e3:.3f}/{row['err'][1] * 1e3:.3f}/{row['err'][2] * 1e3:.3f} ms "
                       f"overruns {row['overruns']}", flush=True)
@@ -235,45 +257,51 @@ def main() -> int:
         console.wait()
         service.stop()
 
-    def mean(key: str, on: bool, idx: int | None = None) -> float:
+    def median(key: str, mode: str) -> float:
         """Median over the rounds (the machine is shared: one noisy phase should not decide)."""
-        vals = [row[key] if idx is None else row[key][idx] for row in rows if row["recording"] == on]
-        return float(np.median(vals))
+        return float(np.median([row[key] for row in rows if row["mode"] == mode]))
 
-    off_cpu, on_cpu = mean("cpu", False), mean("cpu", True)
-    writer = mean("writer_cpu", True)
+    def spread(key: str, mode: str) -> str:
+        vals = [row[key] * 100 for row in rows if row["mode"] == mode]
+        return f"{min(vals):.1f}-{max(vals):.1f}"
+
+    names = {"off": "off", "tap": "on: edge --record (in-process tap)",
+             "subscriber": "on: subscriber on the edge's session"}
+    off_cpu = median("cpu", "off")
     print()
-    print(f"## Recording (bench/bench_recording.py, {args.rounds} x ({args.phase:g} s off, {args.phase:g} s on))")
+    print(f"## Recording (bench/bench_recording.py, {args.rounds} x ({', '.join(modes)}), {args.phase:g} s each)")
     print()
     print(f"Edge at 100 Hz control, state at {args.state_rate:.0f} Hz, {args.map_rate:.0f} maps/s of "
           f"{np.mean([len(m) for m in maps]) / 1e3:.1f} kB (320x240, mapcodec default), a console at 50 Hz "
           "in a subprocess.")
     print()
-    print("CPU: medians over the phases. Timing: every tick of all phases pooled. Lateness: tick start minus"
-          " the pacer's deadline for it (t0 + k T).")
+    print("CPU: medians over the phases (range). Timing: every tick of all phases of a mode pooled. Lateness: "
+          "tick start minus the pacer's deadline for it (t0 + k T). Ratios in brackets: on/off.")
     print()
-    print("| figure | recording off | recording on | on/off |")
-    print("| --- | ---: | ---: | ---: |")
-    def spread(key: str, on: bool) -> str:
-        vals = [row[key] * 100 for row in rows if row["recording"] == on]
-        return f"{min(vals):.1f}-{max(vals):.1f}"
-
-    print(f"| edge process CPU (% of one core; range over phases) | {off_cpu * 100:.1f} ({spread('cpu', False)}) | "
-          f"{on_cpu * 100:.1f} ({spread('cpu', True)}) | +{(on_cpu - off_cpu) * 100:.1f} points |")
-    print(f"| recorder writer thread CPU (% of one core) | - | {writer * 100:.2f} ({spread('writer_cpu', True)}) | |")
+    print("| figure | " + " | ".join(names[m] for m in modes) + " |")
+    print("| --- |" + " ---: |" * len(modes))
+    cells = [f"{median('cpu', m) * 100:.1f} ({spread('cpu', m)})"
+             + ("" if m == "off" else f", +{(median('cpu', m) - off_cpu) * 100:.1f} points") for m in modes]
+    print("| edge process CPU (% of one core) | " + " | ".join(cells) + " |")
+    print("| recorder writer thread CPU (% of one core) | " + " | ".join(
+        "-" if m == "off" else f"{median('writer_cpu', m) * 100:.2f} ({spread('writer_cpu', m)})" for m in modes)
+        + " |")
     for label, key in (("period error", "err_all"), ("tick lateness after its deadline", "late_all")):
-        pooled = {on: np.concatenate([row[key] for row in rows if row["recording"] == on]) for on in (False, True)}
+        pooled = {m: np.concatenate([row[key] for row in rows if row["mode"] == m]) for m in modes}
         for name, q in (("p50", 50.0), ("p99", 99.0), ("p99.9", 99.9)):
-            off, on = (float(np.percentile(pooled[x], q)) * 1e3 for x in (False, True))
-            print(f"| {label} {name} (ms) | {off:.3f} | {on:.3f} | {on / off if off > 0 else math.nan:.2f} |")
-        off, on = (float(np.mean(pooled[x] > 1e-3)) * 100 for x in (False, True))
-        print(f"| {label} > 1 ms (% of ticks) | {off:.2f} | {on:.2f} | |")
-    print(f"| overruns per phase | {mean('overruns', False):.1f} | {mean('overruns', True):.1f} | |")
-    on_rows = [row for row in rows if row["recording"]]
-    print(f"| messages recorded per phase | | {np.mean([r['messages'] for r in on_rows]):.0f} "
-          f"(dropped {sum(r['dropped'] for r in on_rows)}) | |")
-    print(f"| file written / handed to the writer (MB/s) | | "
-          f"{np.mean([r['file_mb_s'] for r in on_rows]):.3f} / {np.mean([r['in_mb_s'] for r in on_rows]):.3f} | |")
+            values = {m: float(np.percentile(pooled[m], q)) * 1e3 for m in modes}
+            print(f"| {label} {name} (ms) | " + " | ".join(
+                f"{values[m]:.3f}" + ("" if m == "off" or values["off"] <= 0 else f" ({values[m] / values['off']:.2f})")
+                for m in modes) + " |")
+        print(f"| {label} > 1 ms (% of ticks) | " + " | ".join(
+            f"{float(np.mean(pooled[m] > 1e-3)) * 100:.2f}" for m in modes) + " |")
+    print("| overruns per phase | " + " | ".join(f"{median('overruns', m):.1f}" for m in modes) + " |")
+    print("| messages recorded per phase | " + " | ".join("" if m == "off" else (
+        f"{np.mean([r['messages'] for r in rows if r['mode'] == m]):.0f} "
+        f"(dropped {sum(r['dropped'] for r in rows if r['mode'] == m)})") for m in modes) + " |")
+    print("| file written / handed to the writer (MB/s) | " + " | ".join("" if m == "off" else (
+        f"{np.mean([r['file_mb_s'] for r in rows if r['mode'] == m]):.3f} / "
+        f"{np.mean([r['in_mb_s'] for r in rows if r['mode'] == m]):.3f}") for m in modes) + " |")
     print()
     print(f"Map formats (recorder work per map on one core, {args.map_rate:.0f} maps/s):")
     print()
@@ -282,7 +310,8 @@ def main() -> int:
     for name, ms, nbytes in map_formats(maps):
         print(f"| {name} | {ms:.3f} | {ms * args.map_rate / 10:.1f} % | {nbytes / 1e3:.1f} |")
     print()
-    print(f"Reproduce: .venv/bin/python bench/bench_recording.py --phase {args.phase:g} --rounds {args.rounds}")
+    print(f"Reproduce: .venv/bin/python bench/bench_recording.py --phase {args.phase:g} --rounds {args.rounds} "
+          f"--modes {','.join(modes)}")
     return 0
 
 

@@ -478,6 +478,7 @@ class Recorder:
         self._started_ns = 0
         self._callback_errors = 0
         self._queries_pending = False
+        self._replies_pending: list[tuple[str, str, bytes]] = []
         self._chunk_bytes = 0
         self._delete_kind: Any = None
 
@@ -626,6 +627,22 @@ class Recorder:
             self._queued_bytes += len(payload)
         return True
 
+    def offer_liveliness(self, key: str, alive: bool) -> bool:
+        """Queue a liveliness change of token ``key`` (appeared: ``alive``); as :meth:`offer`."""
+        return self.offer(key, b"\x01" if alive else b"\x00", KIND_LIVELINESS)
+
+    def add_query_reply(self, name: str, key: str, payload: bytes) -> None:
+        """Record a queryable's reply as metadata record ``name`` (``tetra.info``, ``tetra.config``).
+
+        For a recorder fed in-process by the process that answers the query (the edge's ``--record``),
+        which has the reply at hand instead of asking for it over Zenoh as :meth:`start` does. Written by
+        the writer thread, in the same layout as the asked-for replies; never blocks, never raises.
+        """
+        with self._lock:
+            if not self._closing:
+                self._replies_pending.append((name, key, bytes(payload)))
+        self._wake.set()
+
     def _on_sample(self, sample: Any) -> None:
         try:
             if sample.kind == self._delete_kind:
@@ -636,8 +653,7 @@ class Recorder:
 
     def _on_liveliness(self, sample: Any) -> None:
         try:
-            alive = sample.kind != self._delete_kind
-            self.offer(str(sample.key_expr), b"\x01" if alive else b"\x00", KIND_LIVELINESS)
+            self.offer_liveliness(str(sample.key_expr), sample.kind != self._delete_kind)
         except Exception:
             self._callback_errors += 1
 
@@ -649,6 +665,11 @@ class Recorder:
             if self._queries_pending:
                 self._queries_pending = False
                 self._record_queries()
+            if self._replies_pending:
+                with self._lock:
+                    replies, self._replies_pending = self._replies_pending, []
+                for name, key, payload in replies:
+                    self._metadata_record(name, _reply_metadata(key, payload))
             # Poll rather than be woken per message: the producer (a Zenoh callback) then only appends,
             # and the writer handles what arrived in a batch, 100 wake-ups a second whatever the rate.
             self._wake.wait(timeout=min(_POLL, max(0.0, self._flush_interval - (time.monotonic() - last_flush))))
@@ -681,9 +702,7 @@ class Recorder:
                     ok = getattr(reply, "ok", None)
                     if ok is None:
                         continue
-                    payload = ok.payload.to_bytes()
-                    self._metadata_record(name, {"key": str(ok.key_expr), "payload": _b64(payload),
-                                                 "json": _json_or_empty(payload)})
+                    self._metadata_record(name, _reply_metadata(str(ok.key_expr), ok.payload.to_bytes()))
                     break
             except Exception as exc:  # no edge yet, or a closed session: the recording goes on
                 log.debug("query %s failed: %s", selector, exc)
@@ -769,6 +788,10 @@ class Recorder:
             self.counters.lost += len(self._queue)
             self._queue.clear()
             self._queued_bytes = 0
+        with self._lock:
+            replies, self._replies_pending = self._replies_pending, []
+        for name, key, payload in replies:  # handed over just before close(): still part of the run
+            self._metadata_record(name, _reply_metadata(key, payload))
         if self._error is None:
             try:
                 self._writer.add_metadata("tetra.recording.end", {
@@ -809,6 +832,11 @@ class Recorder:
     def error(self) -> str | None:
         """The error that stopped the recording, or None."""
         return self._error
+
+
+def _reply_metadata(key: str, payload: bytes) -> dict[str, str]:
+    """The metadata record of a query reply: its key, the payload in base64 and as JSON (if it is)."""
+    return {"key": key, "payload": _b64(payload), "json": _json_or_empty(payload)}
 
 
 def _json_or_empty(payload: bytes) -> str:
@@ -1030,6 +1058,25 @@ def start_recording(path: str | os.PathLike[str] | None, robot_id: str, session:
         return None
     try:
         return Recorder(path, robot_id).start(session)
+    except (RecordingError, ValueError) as exc:
+        log.error("not recording: %s", exc)
+        return None
+
+
+def open_recording(path: str | os.PathLike[str] | None, robot_id: str,
+                   metadata: Mapping[str, str] | None = None) -> Recorder | None:
+    """An opened :class:`Recorder` subscribed to nothing, or None if ``path`` is None or it cannot open.
+
+    The ``tetra edge --record`` hook: the edge feeds it its own traffic in-process (every state, map and
+    ground-truth pose it puts, every intent and console liveliness change it receives, its own token),
+    through :meth:`Recorder.offer`, :meth:`Recorder.offer_liveliness` and :meth:`Recorder.add_query_reply`
+    (robot_edge/transport.py :class:`~robot_edge.transport.EdgeTransport` ``recorder``). That saves the
+    second delivery of every sample to a subscriber in the same process. Errors as :func:`start_recording`.
+    """
+    if path is None:
+        return None
+    try:
+        return Recorder(path, robot_id, metadata=metadata).open()
     except (RecordingError, ValueError) as exc:
         log.error("not recording: %s", exc)
         return None

@@ -23,6 +23,11 @@ before it first settles; a robot still tumbling is never reported as toppled). W
 :meth:`robot_edge.control_loop.ControlLoop.request_remap` (the operator's own remap wins). Without a
 monitor, ``shared["orientation"]`` (R_world_robot) gives both directly.
 
+Recording (``--record FILE.mcap``, docs/recording.md): the recorder is opened before the service starts
+and handed to the transport, which feeds it every state, map and pose it puts and every intent and
+liveliness change it receives, in-process (no second Zenoh subscription); it is closed after the
+shutdown, so the file spans the whole run and ends with the robot at rest.
+
 Shutdown (SIGINT, SIGTERM, a fatal error): the control thread stops and writes rest pressures *first*;
 then the vision worker and camera stop, the ground-truth thread stops, the Zenoh session closes (the
 robot's token goes away), and the driver closes. If any of that hangs, a guard exits the process after
@@ -62,7 +67,7 @@ from robot_edge.pacing import set_process_realtime
 from robot_edge.regulators.base import RegulatorDriver, RegulatorError
 from robot_edge.regulators.factory import open_regulator
 from robot_edge.safety import RejectCounters, SequenceGate
-from robot_edge.transport import EdgeTransport, StatePublisher
+from robot_edge.transport import EdgeTransport, RecordTap, StatePublisher
 
 log = logging.getLogger("tetra.edge")
 
@@ -112,9 +117,12 @@ class EdgeService:
     """The edge process's parts, started and stopped in a safe order. Tests run it in one process."""
 
     def __init__(
-        self, config: EdgeConfig, *, driver: RegulatorDriver | None = None, stop_event: threading.Event | None = None
+        self, config: EdgeConfig, *, driver: RegulatorDriver | None = None, stop_event: threading.Event | None = None,
+        recorder: RecordTap | None = None,
     ) -> None:
         self.config = config
+        self.recorder = recorder
+        """Fed the edge's own traffic by the transport (``--record``); opened and closed by the caller."""
         self.shared: dict[str, object] = {"robot_id": config.robot_id}
         if config.source is not None:
             self.shared["config_dir"] = config.source.parent
@@ -155,7 +163,8 @@ class EdgeService:
             self.loop = ControlLoop(cfg, self.driver, inbox)
             if not self.loop.write_rest():
                 raise RegulatorError(f"writing rest pressures at start-up failed: {self.loop.errors.items[-1]}")
-            self.transport = EdgeTransport(cfg, inbox, info_reply=self._info(), config_reply=self._config_reply())
+            self.transport = EdgeTransport(cfg, inbox, info_reply=self._info(), config_reply=self._config_reply(),
+                                           recorder=self.recorder)
             self.transport.open()
             self._start_ground_truth()
             self._start_vision()
@@ -432,15 +441,16 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> int:
         return 0
     if stop.is_set():
         return 0  # stopped before anything was opened
-    service = EdgeService(config, stop_event=stop)
-    status = 0
     recorder = None
+    if args.record:  # docs/recording.md: fed in-process by the transport from the start; never stops the edge
+        from robot_edge.recording import open_recording
+
+        recorder = open_recording(args.record, config.robot_id,
+                                  {"command": f"tetra edge --config {args.config} --record {args.record}"})
+    service = EdgeService(config, stop_event=stop, recorder=recorder)
+    status = 0
     try:
         service.start()
-        if args.record and service.transport is not None:  # docs/recording.md; never stops the edge
-            from robot_edge.recording import start_recording
-
-            recorder = start_recording(args.record, config.robot_id, service.transport.session)
         while not service.wait(0.5):
             pass
     except (ConfigError, RegulatorError) as exc:

@@ -16,6 +16,16 @@ Keys come only from :mod:`common.keys`. What the edge declares:
 - queryables ``tetra/<id>/q/info`` and ``tetra/<id>/q/config``, answered from a small server thread
   (the callback only queues the query, as the project's rule "never call Zenoh in a callback" wants;
   the thread sleeps on the queue, so it costs nothing between queries).
+
+Recording (``tetra edge --record``, docs/recording.md): with a ``recorder`` (a
+:class:`robot_edge.recording.Recorder`, see :class:`RecordTap`) the transport hands it its own traffic
+in-process, instead of the recorder subscribing to ``tetra/<id>/**`` on this session, which would make
+Zenoh deliver every state and map a second time inside the edge: every state, map and ground-truth pose
+right after its put succeeds (the exact bytes, with the publisher's encoding), every intent sample in
+the intent callback before the inbox sees it (raw bytes, the sample's key and encoding), the consoles'
+liveliness changes in their callback, the robot's own token when it is declared and undeclared, and the
+q/info and q/config replies. ``offer`` only appends to a bounded queue under a lock (microseconds, never
+blocks); the recorder's writer thread does the rest.
 """
 
 from __future__ import annotations
@@ -28,7 +38,7 @@ import time
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import zenoh
 
@@ -43,6 +53,25 @@ log = logging.getLogger(__name__)
 MSGPACK = "application/msgpack"
 MAP_CODEC = "application/x-tetra-mapcodec"
 """Zenoh encoding of the disparity maps: the binary format of common/mapcodec.py, not msgpack."""
+
+
+class RecordTap(Protocol):
+    """What the transport hands its traffic to (:class:`robot_edge.recording.Recorder` is one).
+
+    Every method is called from a Zenoh callback or a publishing thread: it must only store and return.
+    """
+
+    def offer(self, key: str, payload: bytes, kind: str | None = None, encoding: str = "") -> bool:
+        """A message on ``key``: the exact wire bytes, kind None (from the key), its Zenoh encoding."""
+        ...
+
+    def offer_liveliness(self, key: str, alive: bool) -> bool:
+        """Liveliness token ``key`` appeared (True) or went away (False)."""
+        ...
+
+    def add_query_reply(self, name: str, key: str, payload: bytes) -> None:
+        """The reply this process gives on queryable ``key``, kept under ``name``."""
+        ...
 
 
 def zenoh_config(config: EdgeConfig) -> zenoh.Config:
@@ -77,6 +106,7 @@ class EdgeTransport:
         info_reply: bytes,
         config_reply: bytes,
         clock: Callable[[], float] = time.monotonic,
+        recorder: RecordTap | None = None,
     ) -> None:
         self.config = config
         self.robot_id = config.robot_id
@@ -95,13 +125,42 @@ class EdgeTransport:
         self.sim_pose_sent = 0
         self.publish_errors = 0
         self.consoles_alive: set[str] = set()
+        self.recorder = recorder
+        """Gets every message this transport puts or receives (``tetra edge --record``), or None."""
+        self.record_errors = 0
+        self._state_key = keys.state(self.robot_id)
+        self._disparity_key = keys.disparity(self.robot_id)
+        self._sim_pose_key = keys.sim_pose(self.robot_id)
+        self._token: Any = None
 
     # callbacks: store and return -------------------------------------------------------------------
+
+    def _record(self, key: str, payload: bytes, encoding: str) -> None:
+        """Hand one message to the recorder (it only appends); a failing recorder never stops the edge."""
+        recorder = self.recorder
+        if recorder is not None:
+            try:
+                recorder.offer(key, payload, None, encoding)
+            except Exception:
+                self.record_errors += 1
+
+    def _record_liveliness(self, key: str, alive: bool) -> None:
+        recorder = self.recorder
+        if recorder is not None:
+            try:
+                recorder.offer_liveliness(key, alive)
+            except Exception:
+                self.record_errors += 1
 
     def _on_intent(self, sample: zenoh.Sample) -> None:
         received = self._clock()
         try:
-            self.inbox.offer(sample.payload.to_bytes(), received)
+            payload = sample.payload.to_bytes()
+            # Recorded first and whatever the inbox makes of it: a rejected intent is worth keeping. A
+            # DELETE carries no message (a subscriber-based recorder skips it too).
+            if self.recorder is not None and sample.kind != zenoh.SampleKind.DELETE:
+                self._record(str(sample.key_expr), payload, str(sample.encoding))
+            self.inbox.offer(payload, received)
         except Exception:  # never let anything escape into Zenoh's thread
             self.callback_errors += 1
             self.inbox.counters.count(Reason.UNDECODABLE)
@@ -111,6 +170,8 @@ class EdgeTransport:
         try:
             console_id = str(sample.key_expr).rsplit("/", 1)[-1]
             alive = sample.kind == zenoh.SampleKind.PUT
+            if self.recorder is not None:
+                self._record_liveliness(str(sample.key_expr), alive)
             if alive:
                 self.consoles_alive.add(console_id)
             else:
@@ -143,7 +204,13 @@ class EdgeTransport:
                 liveliness.declare_subscriber(keys.console_liveliness_all(rid), self._on_console_liveliness,
                                               history=True)
             )
-            self._declared.append(liveliness.declare_token(keys.robot_liveliness(rid)))
+            self._token = liveliness.declare_token(keys.robot_liveliness(rid))
+            self._declared.append(self._token)
+            self._record_liveliness(keys.robot_liveliness(rid), True)
+            recorder = self.recorder
+            if recorder is not None:
+                for name, key in (("tetra.info", keys.info_query(rid)), ("tetra.config", keys.config_query(rid))):
+                    recorder.add_query_reply(name, key, self._replies[key])
         except Exception:
             self.close()
             raise
@@ -179,6 +246,9 @@ class EdgeTransport:
                 pub.put(payload)
             except Exception:
                 self.publish_errors += 1
+                return
+            if self.recorder is not None:
+                self._record(self._state_key, payload, MSGPACK)
 
     def publish_disparity(self, payload: bytes) -> None:
         """Put one encoded disparity map (never blocks; dropped under congestion)."""
@@ -189,6 +259,9 @@ class EdgeTransport:
                 self.disparity_sent += 1
             except Exception:
                 self.publish_errors += 1
+                return
+            if self.recorder is not None:
+                self._record(self._disparity_key, payload, MAP_CODEC)
 
     def open_sim_pose(self) -> None:
         """Declare the ground-truth pose publisher (a simulated robot only; call after :meth:`open`)."""
@@ -212,6 +285,9 @@ class EdgeTransport:
                 self.sim_pose_sent += 1
             except Exception:
                 self.publish_errors += 1
+                return
+            if self.recorder is not None:
+                self._record(self._sim_pose_key, payload, MSGPACK)
 
     def close(self) -> None:
         """Undeclare everything (the robot's liveliness token goes with it) and close the session."""
@@ -220,6 +296,9 @@ class EdgeTransport:
             self._query_thread.join(timeout=1.0)
             self._query_thread = None
         self._state_pub = self._disparity_pub = self._sim_pose_pub = None
+        if self._token is not None:  # undeclared first below (declared last): the robot goes away
+            self._token = None
+            self._record_liveliness(keys.robot_liveliness(self.robot_id), False)
         session, self.session = self.session, None
         declared, self._declared = self._declared, []
         for entity in reversed(declared):
