@@ -94,9 +94,15 @@ def realistic_maps(count: int = 8) -> list[bytes]:
 
 
 def thread_cpu(native_id: int | None) -> float:
-    """s of CPU (user + system) of one thread of this process, from /proc (0 if unknown)."""
+    """s of CPU (user + system) of one thread of this process, from /proc (0 if unknown).
+
+    schedstat's run time in ns where the kernel has it (stat's clock ticks are 10 ms: 0.25 % of a 4 s phase)."""
     if native_id is None:
         return 0.0
+    try:
+        return int(Path(f"/proc/self/task/{native_id}/schedstat").read_text().split()[0]) / 1e9
+    except (OSError, ValueError, IndexError):
+        pass
     try:
         fields = Path(f"/proc/self/task/{native_id}/stat").read_text().rsplit(")", 1)[1].split()
     except OSError:

@@ -1,10 +1,14 @@
 """Recording of a robot's Zenoh traffic to MCAP, and reading it back (``tetra record``, ``--record``).
 
-A :class:`Recorder` subscribes to everything under ``tetra/<robot>/**`` (intents, state, disparity maps,
+A :class:`Recorder` started on a session (``tetra record``, ``tetra console --record``) subscribes to
+everything under ``tetra/<robot>/**`` (intents, state, disparity maps,
 the simulation's ground-truth pose, anything added later) and to the robot's liveliness tokens. Its
 Zenoh callback only stamps the sample and appends it to a bounded queue; a writer thread decodes,
 converts and writes. When the queue is full, samples are dropped and counted: recording never holds up
 the Zenoh threads, and so never the edge's control loop (docs/recording.md, bench/bench_recording.py).
+``tetra edge --record`` does not subscribe: the edge's transport offers the recorder the very bytes it
+puts and receives, in-process (:func:`open_recording`), which saves Zenoh a second delivery of every
+sample inside the edge.
 
 File layout (MCAP, https://mcap.dev; opens in Foxglove and the ``mcap`` CLI):
 
@@ -405,9 +409,12 @@ _Item = tuple[int, str, str, bytes, str]
 class Recorder:
     """Records every message on ``tetra/<robot_id>/**`` to an MCAP file.
 
-    Use from the edge or the console (the one-line hook; docs/recording.md)::
+    Use from the console or a tool (docs/recording.md)::
 
         recorder = Recorder(path, robot_id).start(session)   # session: an open zenoh.Session
+
+    The edge instead opens it without subscribing (:func:`open_recording`) and has its transport feed
+    it through :meth:`offer`, :meth:`offer_liveliness` and :meth:`add_query_reply`.
         ...
         recorder.close()                                     # or: with Recorder(...).start(s): ...
 
