@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import logging
 import math
-import threading
 from collections.abc import Callable
 
 import msgpack
 
 from common.remap import detect_top_limb
+from robot_edge.background import BackgroundLoop
 from robot_edge.sim.model import quat_from_matrix
 from robot_edge.sim.simulation import Simulation
 
@@ -50,7 +50,7 @@ def pose_message(sim: Simulation) -> bytes:
     )
 
 
-class GroundTruthPublisher:
+class GroundTruthPublisher(BackgroundLoop):
     """Calls ``put(pose_message(sim))`` ``rate`` times per wall second on a thread, until :meth:`stop`.
 
     A failing ``put`` is counted and logged, never raised: the pose is a diagnostic, not a control path.
@@ -59,28 +59,12 @@ class GroundTruthPublisher:
     def __init__(self, sim: Simulation, put: Callable[[bytes], None], rate: float = 20.0) -> None:
         if not (math.isfinite(rate) and 0.0 < rate <= 1000.0):
             raise ValueError(f"rate = {rate!r}: expected 0 < rate <= 1000 Hz")
+        super().__init__("tetra-sim-pose")
         self.sim = sim
         self.rate = rate
         self._put = put
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self.sent = 0
         self.errors = 0
-
-    def start(self) -> None:
-        """Start publishing (no-op if running)."""
-        if self._thread is not None and self._thread.is_alive():
-            return
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="tetra-sim-pose", daemon=True)
-        self._thread.start()
-
-    def stop(self) -> None:
-        """Stop publishing and wait for the thread."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            self._thread = None
 
     def _run(self) -> None:
         period = 1.0 / self.rate

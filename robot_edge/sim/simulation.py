@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from common.config import RobotConfig
 from common.kinematics.module import PHI_MAX
 from common.kinematics.robot import LIMB_COUNT
+from robot_edge.background import BackgroundLoop
 from robot_edge.sim.config import SimCameraConfig, SimConfig
 from robot_edge.sim.model import compile_model, quat_from_matrix, spawn_height
 from robot_edge.sim.worlds import World, build_world
@@ -111,7 +112,7 @@ def _quat_mul(a: FloatArray, b: FloatArray) -> FloatArray:
     )
 
 
-class Simulation:
+class Simulation(BackgroundLoop):
     """The simulated tetrahedral robot in one MuJoCo world.
 
     ``robot`` gives the geometry and the pressure map, ``sim`` the physics, ``camera`` the stereo optics
@@ -161,8 +162,7 @@ class Simulation:
         if not np.array_equal(self.layout.actuators, expected):
             raise RuntimeError("model actuators are not in limb-major (limb, joint, x|y) order")
         self._ctrl_view = self.data.ctrl.reshape(LIMB_COUNT, self.layout.links, 2)
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
+        BackgroundLoop.__init__(self, "tetra-sim")
         self._users = 0
         self.overruns = 0
         """Times the real-time thread fell more than 0.25 s behind the wall clock and skipped ahead."""
@@ -268,25 +268,8 @@ class Simulation:
 
     # --- real-time thread ---------------------------------------------------------------------------
 
-    def start(self) -> None:
-        """Run the physics on a thread at ``realtime_factor`` times the wall clock (no-op if running)."""
-        if self._thread is not None and self._thread.is_alive():
-            return
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="tetra-sim", daemon=True)
-        self._thread.start()
-
-    def stop(self) -> None:
-        """Stop the real-time thread (no-op if not running)."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            self._thread = None
-
-    @property
-    def running(self) -> bool:
-        """True while the real-time thread runs."""
-        return self._thread is not None and self._thread.is_alive()
+    # start(), stop() and running come from BackgroundLoop: start() runs the physics on a thread at
+    # ``realtime_factor`` times the wall clock, stop() ends it.
 
     def _run(self) -> None:
         chunk = self.servo_steps  # one servo period (2 ms) of physics per lock hold
