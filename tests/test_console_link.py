@@ -5,7 +5,6 @@ Also holds the helpers the app's Pilot tests share: a free port, an edge config,
 
 from __future__ import annotations
 
-import socket
 import time
 from collections.abc import Callable, Iterator
 
@@ -23,14 +22,11 @@ from console.input.keyboard import KeyboardStick
 from console.link import LinkStatus, ZenohLink, zenoh_config
 from robot_edge.config import EdgeConfig
 from robot_edge.service import EdgeService
+from tests.support import free_port, loopback_peer_config
 
 ROBOT = "tconsole"
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def edge_config(port: int, robot_id: str = ROBOT) -> EdgeConfig:
@@ -207,11 +203,7 @@ def test_offline_at_start_then_online_then_edge_restart_reconnects(port: int,
 @pytest.mark.slow
 def test_malformed_state_and_maps_are_dropped_and_counted(port: int, make_link: Callable[..., ZenohLink]) -> None:
     link = make_link(ScriptedStick())
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("listen/endpoints", f'["tcp/127.0.0.1:{port}"]')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("scouting/gossip/enabled", "false")
+    conf = loopback_peer_config(listen=port)
     good = encode_map(np.full((24, 32), 16 * 20, np.int16), sequence=3, capture_time=0.0, focal_px=300.0,
                       baseline_m=0.06, min_disparity=0, num_disparities=64, nearest=Nearest(0.9, 1.0, 1.0))
     with zenoh.open(conf) as session:
@@ -246,11 +238,7 @@ def test_malformed_state_and_maps_are_dropped_and_counted(port: int, make_link: 
 @pytest.mark.slow
 def test_newest_map_wins_without_backlog(port: int, make_link: Callable[..., ZenohLink]) -> None:
     link = make_link(ScriptedStick())
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("listen/endpoints", f'["tcp/127.0.0.1:{port}"]')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("scouting/gossip/enabled", "false")
+    conf = loopback_peer_config(listen=port)
     def message(seq: int) -> bytes:
         return encode_map(np.full((12, 16), 16 * (10 + seq % 50), np.int16), sequence=seq, capture_time=0.0,
                           focal_px=300.0, baseline_m=0.06, min_disparity=0, num_disparities=64)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -25,6 +24,7 @@ import zenoh
 
 from common import keys
 from common.protocol import ProtocolError, RobotState, decode_state
+from tests.support import free_port
 
 pytestmark = pytest.mark.slow
 
@@ -33,11 +33,6 @@ REST = 0.5  # bar, pressure.offset: every PMA of a straight limb
 TIMEOUT = 30.0
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 class Proc:

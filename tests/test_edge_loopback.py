@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import random
-import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -37,17 +36,13 @@ from robot_edge.config import EdgeConfig
 from robot_edge.control_loop import Inbox, TickReport
 from robot_edge.safety import RejectCounters, SequenceGate
 from robot_edge.service import EdgeService
+from tests.support import free_port
 
 ROBOT = "loop1"
 REST = np.array(rest_pressures(RobotConfig()))
 WAIT = 30.0  # s; generous, for a loaded 2-core machine
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 def wait_for(condition: Callable[[], bool], timeout: float = WAIT, what: str = "condition") -> None:

@@ -20,16 +20,12 @@ import zenoh
 from common import keys
 from common.protocol import Intent, encode_intent
 from robot_edge.service import main
+from tests.support import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 REST = [0.5] * 12
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 def write_config(tmp_path: Path, port: int, robot_id: str = "svc1") -> Path:

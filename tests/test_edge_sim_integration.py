@@ -16,7 +16,6 @@ import itertools
 import json
 import math
 import random
-import socket
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
@@ -37,6 +36,7 @@ from robot_edge.control_loop import ControlLoop, Inbox
 from robot_edge.regulators.base import FloatArray, RegulatorDriver
 from robot_edge.safety import RejectCounters, SequenceGate
 from robot_edge.service import EdgeService
+from tests.support import free_port
 
 pytest.importorskip("mujoco")  # the simulated robot needs MuJoCo (an install without it falls back to "lag")
 
@@ -47,11 +47,6 @@ WAIT = 60.0  # s; generous, for a loaded 2-core machine running MuJoCo in real t
 TOP3 = next(o.index for o in ORIENTATIONS if o.top_limb == 3)
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 def wait_for(condition: Callable[[], bool], what: str, timeout: float = WAIT) -> None:

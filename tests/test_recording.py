@@ -11,7 +11,6 @@ import io
 import json
 import math
 import random
-import socket
 import threading
 import time
 from collections.abc import Iterator
@@ -38,6 +37,7 @@ from robot_edge.recording import (
     read_recording,
     restore_payload,
 )
+from tests.support import free_port
 
 ROBOT = "rec1"
 
@@ -45,10 +45,6 @@ ROBOT = "rec1"
 # shared helpers
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def loopback_config(*, listen: str | None = None, connect: str | None = None) -> Any:

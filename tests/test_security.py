@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import socket
 import subprocess
 import threading
 import time
@@ -20,6 +19,8 @@ from typing import Any
 import pytest
 import zenoh
 
+from tests.support import free_port
+
 ROOT = Path(__file__).resolve().parents[1]
 DEPLOY = ROOT / "deploy" / "zenoh"
 PASSWORDS = {"robot": "robot-example-password", "operator": "operator-example-password",
@@ -28,11 +29,6 @@ CMD_KEY = "tetra/r1/cmd/intent"
 STATE_KEY = "tetra/r1/state"
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 def _loopback_only(config: Any) -> None:
