@@ -485,6 +485,7 @@ class Recorder:
         self._started_ns = 0
         self._callback_errors = 0
         self._queries_pending = False
+        self._queries_answered: set[str] = set()  # metadata names already recorded from a reply
         self._replies_pending: list[tuple[str, str, bytes]] = []
         self._chunk_bytes = 0
         self._delete_kind: Any = None
@@ -660,7 +661,13 @@ class Recorder:
 
     def _on_liveliness(self, sample: Any) -> None:
         try:
-            self.offer_liveliness(str(sample.key_expr), sample.kind != self._delete_kind)
+            key, alive = str(sample.key_expr), sample.kind != self._delete_kind
+            self.offer_liveliness(key, alive)
+            if alive and key == keys.robot_liveliness(self.robot_id) and len(self._queries_answered) < 2:
+                # The robot (re)appeared after the recorder started, or its queryables were not reachable
+                # yet when we first asked: ask again for whatever is still missing.
+                self._queries_pending = True
+                self._wake.set()
         except Exception:
             self._callback_errors += 1
 
@@ -676,6 +683,7 @@ class Recorder:
                 with self._lock:
                     replies, self._replies_pending = self._replies_pending, []
                 for name, key, payload in replies:
+                    self._queries_answered.add(name)
                     self._metadata_record(name, _reply_metadata(key, payload))
             # Poll rather than be woken per message: the producer (a Zenoh callback) then only appends,
             # and the writer handles what arrived in a batch, 100 wake-ups a second whatever the rate.
@@ -701,15 +709,22 @@ class Recorder:
         self._finish()
 
     def _record_queries(self) -> None:
-        """Store the robot's info and config replies as metadata (best effort, 1 s each)."""
+        """Store the robot's info and config replies as metadata (best effort, 1 s each).
+
+        Asked when the recorder starts, and again whenever the robot's liveliness token appears while a
+        reply is still missing (a recorder started before the robot, or before its queryables reached us).
+        """
         for name, selector in (("tetra.info", keys.info_query(self.robot_id)),
                                ("tetra.config", keys.config_query(self.robot_id))):
+            if name in self._queries_answered:
+                continue
             try:
                 for reply in self._session.get(selector, timeout=1.0):
                     ok = getattr(reply, "ok", None)
                     if ok is None:
                         continue
                     self._metadata_record(name, _reply_metadata(str(ok.key_expr), ok.payload.to_bytes()))
+                    self._queries_answered.add(name)
                     break
             except Exception as exc:  # no edge yet, or a closed session: the recording goes on
                 log.debug("query %s failed: %s", selector, exc)
@@ -833,6 +848,7 @@ class Recorder:
             "dropped": c.dropped, "lost": c.lost, "raw": c.raw, "flushes": c.flushes,
             "queue": len(self._queue), "queue_bytes": self._queued_bytes, "bytes_in": self._bytes_written,
             "callback_errors": self._callback_errors, "disk_full": self._disk_full, "error": self._error,
+            "replies": sorted(self._queries_answered),
         }
 
     @property

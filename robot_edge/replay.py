@@ -207,7 +207,6 @@ class Replayer:
         start_ns = zero + int(self.start * 1e9)
         end_ns = None if self.end is None else zero + int(self.end * 1e9)
         served: set[str] = set()
-        self._token = self.session.liveliness().declare_token(keys.robot_liveliness(target))
         t_wall0: float | None = None
         t_rec0 = 0
         last_rec = 0
@@ -220,6 +219,10 @@ class Replayer:
                         self._serve(name, stats.summary.metadata[name], source, target)
                 if not message.on_wire:
                     continue
+                if self._token is None:
+                    # Declared after the queryables (whose metadata records precede the first chunk), so
+                    # that a console which sees the robot alive can already ask it for info and config.
+                    self._token = self.session.liveliness().declare_token(keys.robot_liveliness(target))
                 if message.kind == KIND_INTENT and not self.include_commands:
                     stats.skipped += 1
                     continue

@@ -205,6 +205,26 @@ def test_zenoh_session_is_recorded_completely_and_in_order(tmp_path: Path, zenoh
     assert encodings[keys.state(ROBOT)]  # the Zenoh encoding travels with the channel
 
 
+def test_recorder_started_before_the_robot_asks_for_its_info_when_it_appears(tmp_path: Path,
+                                                                               zenoh_pair: tuple[Any, Any]) -> None:
+    edge, recorder_session = zenoh_pair
+    path = tmp_path / "early.mcap"
+    recorder = Recorder(path, ROBOT, flush_interval=0.05).start(recorder_session)
+    assert wait_for(lambda: recorder.counters.flushes > 0)  # first queries asked, nobody answered
+    info = msgpack.packb({"robot": ROBOT, "software": "late"})
+    queryable = edge.declare_queryable(keys.info_query(ROBOT), lambda q: q.reply(keys.info_query(ROBOT), info))
+    token = edge.liveliness().declare_token(keys.robot_liveliness(ROBOT))
+    try:
+        assert wait_for(lambda: recorder.status()["replies"] == ["tetra.info"])
+    finally:
+        token.undeclare()
+        queryable.undeclare()
+    assert recorder.close()["error"] is None
+    _, summary = read_all(path)
+    assert json.loads(summary.metadata["tetra.info"]["json"]) == {"robot": ROBOT, "software": "late"}
+    assert "tetra.config" not in summary.metadata  # never answered: absent, not invented
+
+
 def test_recorder_moves_to_a_new_session_and_keeps_one_file(tmp_path: Path) -> None:
     """A console that reconnects hands the recorder its new session: one file, both sessions' traffic."""
     import zenoh

@@ -135,6 +135,8 @@ def test_console_can_watch_a_replay_as_if_live(tmp_path: Path, network: tuple[An
     # Record through Zenoh so that the recorder asks the (stand-in) edge for its info, as it does live.
     queryable = replay_session.declare_queryable(keys.info_query(ROBOT),
                                                  lambda q: q.reply(keys.info_query(ROBOT), protocol.encode_info(info)))
+    # A declaration takes a moment to reach the other session; a busy machine once lost the first query.
+    assert wait_for(lambda: any(r.ok is not None for r in watcher.get(keys.info_query(ROBOT), timeout=1.0)))
     recorder = Recorder(path, ROBOT, flush_interval=0.05).start(watcher)
     assert wait_for(lambda: recorder.counters.flushes > 0)  # the queries are done before the first flush
     states = [p for _, k, p in session_messages(seconds=0.3) if k == keys.state(ROBOT)]
