@@ -48,11 +48,13 @@ import argparse
 import base64
 import dataclasses
 import errno
+import functools
 import io
 import json
 import logging
 import math
 import os
+import random
 import signal
 import struct
 import sys
@@ -84,12 +86,18 @@ DEFAULT_QUEUE_BYTES: Final = 32 * 1024 * 1024
 """bytes. Bound of the callback -> writer queue (about 30 s of 60 maps/s at 15 kB)."""
 DEFAULT_QUEUE_ITEMS: Final = 20000
 """messages. Bound of the same queue in messages."""
-_POLL: Final = 0.01
-"""s. The writer looks at the queue this often (the callback never wakes it: appending is all it does)."""
+_POLL: Final = 0.05
+"""s. The writer looks at the queue this often (the callback never wakes it: appending is all it does). 50 ms
+batches about 13 messages at 60 maps/s and 100 Hz state; polling every 10 ms cost a third more CPU in
+wake-ups (docs/benchmarks.md). The queue bound, not the poll, limits what a burst can hold."""
 _YIELD: Final = 0.0001
-"""s. The writer sleeps this long between two queued messages: a real sleep releases the GIL and leaves
-it free, so a control thread that wakes up meanwhile takes it at once instead of waiting up to an
-interpreter switch interval. It bounds the writer to a few thousand messages per second (we need ~200)."""
+"""s. The writer sleeps this long after each :data:`_SLICE` of work on a batch: a real sleep releases the GIL
+and leaves it free, so a control thread that wakes up meanwhile takes it at once instead of waiting up to an
+interpreter switch interval (5 ms)."""
+_SLICE: Final = 0.0002
+"""s. Longest stretch the writer works on queued messages without yielding the GIL (messages cost 10-40 us
+each, so a 50 ms batch yields a few times; sleeping after every message cost more CPU in wake-ups than the
+writing itself)."""
 
 # Message kinds: how a channel's JSON turns back into wire bytes.
 KIND_INTENT: Final = "intent"
@@ -217,12 +225,26 @@ def _b64(data: bytes) -> str:
     return base64.b64encode(data).decode("ascii")
 
 
-_ENCODER: Final = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
-"""One encoder for every message (json.dumps with options would build a new one per call)."""
+@functools.cache
+def _orjson() -> Any:
+    """The orjson module (the ``record`` extra), imported on first use so the edge starts without it."""
+    try:
+        import orjson
+    except ImportError as exc:
+        raise RecordingError("recording needs the 'record' extra: pip install 'tetra-teleop[record]'") from exc
+    return orjson
 
 
-def _dumps(obj: Any) -> bytes:
-    return _ENCODER.encode(obj).encode()
+def _dumps(obj: Any, *, non_str_keys: bool = False) -> bytes:
+    """Compact JSON (orjson: about 14x faster than the standard library on a state).
+
+    orjson writes NaN and infinities as null instead of refusing them, and floats in its own shortest
+    round-trip form: :func:`_convert_one` therefore checks a message's exactness on the JSON it will store.
+    Raises TypeError for what JSON cannot carry (bytes, integers beyond 64 bits, non-str keys unless
+    ``non_str_keys``).
+    """
+    orjson = _orjson()
+    return bytes(orjson.dumps(obj, option=orjson.OPT_NON_STR_KEYS if non_str_keys else 0))
 
 
 def _finite_or_none(value: float) -> float | None:
@@ -350,14 +372,14 @@ def _convert_one(kind: str, payload: bytes) -> tuple[str, bytes]:
         if problem is not None:
             return _raw("shape", problem, payload)
     try:
-        text = _dumps(obj)  # raises for bytes and NaN, which JSON cannot carry exactly
+        text = _dumps(obj)  # raises for bytes and integers beyond 64 bits, which JSON cannot carry
     except (TypeError, ValueError) as exc:
         return _raw("not_json", str(exc), payload)
-    # The replay msgpack-encodes the JSON again. For str keys and JSON-safe values the JSON round trip is
-    # exact, so the bytes come back iff msgpack's own re-encoding gives them back (it does not for, e.g.,
-    # float32 or non-minimal integers from another language's encoder).
-    if msgpack.packb(obj, use_bin_type=True) != payload:
-        return _raw("inexact", "msgpack re-encoding differs from the wire bytes", payload)
+    # The replay parses the JSON and msgpack-encodes it again: the message is kept as JSON only if that
+    # gives the wire bytes back. This catches NaN and infinities (stored as null), float32 and non-minimal
+    # integers from another language's encoder, and anything else that JSON does not carry exactly.
+    if msgpack.packb(_orjson().loads(text), use_bin_type=True) != payload:
+        return _raw("inexact", "msgpack re-encoding of the JSON differs from the wire bytes", payload)
     return kind, text
 
 
@@ -675,6 +697,7 @@ class Recorder:
 
     def _run(self) -> None:
         last_flush = time.monotonic()
+        dither = random.Random()
         while True:
             if self._queries_pending:
                 self._queries_pending = False
@@ -686,9 +709,13 @@ class Recorder:
                     self._queries_answered.add(name)
                     self._metadata_record(name, _reply_metadata(key, payload))
             # Poll rather than be woken per message: the producer (a Zenoh callback) then only appends,
-            # and the writer handles what arrived in a batch, 100 wake-ups a second whatever the rate.
-            self._wake.wait(timeout=min(_POLL, max(0.0, self._flush_interval - (time.monotonic() - last_flush))))
+            # and the writer handles what arrived in a batch, 20 wake-ups a second whatever the rate. The
+            # poll is dithered (+-25 %) so that its batches never lock in phase with a periodic control loop
+            # (50 ms is a multiple of 10 ms: undithered, every fifth tick could wake under a batch).
+            poll = _POLL * (0.75 + 0.5 * dither.random())
+            self._wake.wait(timeout=min(poll, max(0.0, self._flush_interval - (time.monotonic() - last_flush))))
             self._wake.clear()
+            slice_start = time.perf_counter()
             while True:
                 with self._lock:
                     item = self._queue.popleft() if self._queue else None
@@ -698,8 +725,9 @@ class Recorder:
                 if item is None:
                     break
                 self._write(item)
-                if more:
+                if more and time.perf_counter() - slice_start >= _SLICE:
                     time.sleep(_YIELD)
+                    slice_start = time.perf_counter()
             now = time.monotonic()
             if self._closing:
                 break
@@ -864,7 +892,7 @@ def _reply_metadata(key: str, payload: bytes) -> dict[str, str]:
 
 def _json_or_empty(payload: bytes) -> str:
     try:
-        return _dumps(msgpack.unpackb(payload, raw=False, strict_map_key=False)).decode()
+        return _dumps(msgpack.unpackb(payload, raw=False, strict_map_key=False), non_str_keys=True).decode()
     except Exception:  # not msgpack or not JSON-able: the base64 copy is enough
         return ""
 

@@ -347,6 +347,17 @@ def test_malformed_or_inexact_messages_are_kept_byte_for_byte(payload: bytes) ->
         assert restore_payload(written, data) == payload
 
 
+def test_json_safe_maps_are_kept_as_json_and_restore_exactly() -> None:
+    """Floats in every notation, extreme integers, nesting and unicode stay readable JSON (not raw)."""
+    obj = {"tiny": 1e-5, "third": 1 / 3, "neg_zero": -0.0, "big": 1.7976931348623157e308, "sub": 5e-324,
+           "u64": 2**64 - 1, "i64": -(2**63), "nested": [{"a": [0.1, None, True]}, "\u00e9\u6f22"], "empty": {}}
+    payload = msgpack.packb(obj, use_bin_type=True)
+    [(written, data)] = convert("msgpack", payload)
+    assert written == "msgpack"
+    assert json.loads(data) == obj
+    assert restore_payload(written, data) == payload
+
+
 def test_states_of_the_wrong_shape_go_to_the_raw_channel() -> None:
     good = next(p for _, k, p in session_messages(seconds=0.05) if k == keys.state(ROBOT))
     [(kind, data)] = convert(KIND_STATE, good)
