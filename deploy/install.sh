@@ -48,7 +48,7 @@ if [ -z "$destdir" ] && ! id "$user" >/dev/null 2>&1; then
 fi
 if [ "$venv" = 1 ]; then
   python3 -m venv "$destdir$prefix/venv"
-  "$destdir$prefix/venv/bin/pip" install --quiet "$repo[hw]" || "$destdir$prefix/venv/bin/pip" install --quiet "$repo"
+  "$destdir$prefix/venv/bin/pip" install --quiet "$repo[hw,record]" || "$destdir$prefix/venv/bin/pip" install --quiet "$repo[record]"
 fi
 
 cp "$repo/README.md" "$destdir$prefix/share/doc/tetra-teleop/"
