@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -188,3 +190,44 @@ def test_block_matching_on_the_real_rectified_pairs_agrees_with_the_corners():
     err = np.concatenate(errors)
     assert np.concatenate(valid).mean() > 0.6
     assert (err <= 1.0).mean() > 0.85 and np.median(err) < 0.35
+
+
+@pytest.mark.parametrize("height", [240, 239, 200, 121, 61])
+@pytest.mark.parametrize("bands", [2, 3])
+def test_banded_block_matching_is_identical_to_one_call(height: int, bands: int) -> None:
+    """The parallel bands (vision.match_bands) change the speed, never a pixel of the map."""
+    for seed, plain in ((21, False), (22, True)):
+        scene = obstacle_scene(height=height, seed=seed, plain_box=plain)
+        whole = DisparityMatcher(VisionConfig(match_bands=1))
+        banded = DisparityMatcher(VisionConfig(match_bands=bands))
+        try:
+            expected = whole.compute(scene.left, scene.right)
+            got = banded.compute(scene.left, scene.right)
+            assert len(banded.band_rows(height)) == min(bands, height // 32)  # 32: twice the 16-row overlap
+            assert np.array_equal(got, expected), f"{int(np.sum(got != expected))} pixels differ"
+            # the contributed rows tile the image exactly
+            rows = banded.band_rows(height)
+            assert rows[0][2] == 0 and rows[-1][3] == height
+            assert all(a[3] == b[2] for a, b in itertools.pairwise(rows))
+        finally:
+            banded.close()
+    # after close() the next frame starts the band threads again and still gives the same map
+    assert np.array_equal(banded.compute(scene.left, scene.right), expected)
+    banded.close()
+
+
+def test_speckle_range_is_in_pixels_for_both_matchers() -> None:
+    """StereoBM passes speckleRange to filterSpeckles in its 1/16 px units, StereoSGBM scales it by 16 itself:
+    vision.speckle_range (px) must mean the same for both."""
+    import cv2
+
+    scene = obstacle_scene(seed=23)
+    config = VisionConfig(speckle_window_size=80, speckle_range=2, match_bands=1)
+    for matcher in ("bm", "sgbm"):
+        m = DisparityMatcher(dataclasses.replace(config, matcher=matcher))
+        filtered = m.compute(scene.left, scene.right)
+        raw = DisparityMatcher(dataclasses.replace(config, matcher=matcher, speckle_window_size=0)).compute(
+            scene.left, scene.right)
+        expected = raw.copy()
+        cv2.filterSpeckles(expected, m.invalid_value, 80, 2 * 16)  # 2 px in the map's 1/16 px units
+        assert np.array_equal(filtered, expected), matcher

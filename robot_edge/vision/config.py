@@ -76,6 +76,10 @@ class VisionConfig:
     """Map downsampling factor for thin links (1: full resolution; each k x k block keeps its nearest value)."""
     zstd_level: int = 1
     """zstd level of the map codec (1 is fastest; higher levels gain little on disparity maps)."""
+    match_bands: int = 1
+    """StereoBM (``bm``, ``bm_dense``) in this many horizontal bands computed on parallel threads (1: one call on
+    the whole image). The map is identical to one call (tested); whether it is faster depends on a free core:
+    docs/benchmarks.md has the figures."""
     num_threads: int = 1
     """cv2.setNumThreads for the whole process when the worker starts: 0 or 1 run OpenCV sequentially, -1
     restores OpenCV's default (all cores). 1 leaves the robot PC's other core to the control loop; StereoBM at
@@ -123,6 +127,7 @@ class VisionConfig:
         if self.map_scale not in SCALES:
             raise ConfigError(f"vision.map_scale = {self.map_scale!r}: allowed values are {SCALES}")
         _int("num_threads", self.num_threads, -1, 64)
+        _int("match_bands", self.match_bands, 1, 16)
         if not isinstance(self.window, tuple) or len(self.window) != 4:
             raise ConfigError(f"vision.window = {self.window!r}: expected [x0, x1, y0, y1] fractions")
         for v in self.window:

@@ -261,6 +261,12 @@ class VisionWorker:
         return message
 
     def _run(self) -> None:
+        try:
+            self._loop()
+        finally:
+            self._matcher.close()  # its band threads end with the worker (a restart starts them again)
+
+    def _loop(self) -> None:
         backoff = 0.0
         while not self._stop.is_set():
             t0 = time.perf_counter()

@@ -8,6 +8,8 @@ left image (16 per pixel, invalid pixels below ``16 * min_disparity``), which is
 
 from __future__ import annotations
 
+import itertools
+from concurrent.futures import ThreadPoolExecutor
 from typing import Final
 
 import cv2
@@ -91,6 +93,14 @@ class DisparityMatcher:
         self.config = config
         self.mode = config.matcher
         self._bm = self._make_bm(config.block_size, config.num_disparities, config.min_disparity)
+        # StereoBM in horizontal bands on parallel threads (cv2 releases the GIL); one matcher per band, since
+        # a StereoBM object keeps its work buffers. The speckle filter then runs once on the whole map.
+        self._bands = config.match_bands if self.mode in ("bm", "bm_dense") else 1
+        self._band_bm: list[cv2.StereoBM] = []
+        self._pool: ThreadPoolExecutor | None = None
+        if self._bands > 1:
+            self._band_bm = [self._make_bm(config.block_size, config.num_disparities, config.min_disparity,
+                                           speckle=False) for _ in range(self._bands)]
         self._coarse: cv2.StereoBM | None = None
         if self.mode == "bm_dense":
             half_block = max(5, (config.block_size // 2) | 1)
@@ -109,21 +119,65 @@ class DisparityMatcher:
                 preFilterCap=config.prefilter_cap,
                 uniquenessRatio=config.uniqueness_ratio,
                 speckleWindowSize=config.speckle_window_size,
-                speckleRange=config.speckle_range * DISPARITY_SCALE,  # SGBM, unlike BM, does not multiply by 16
+                speckleRange=config.speckle_range,  # px: SGBM scales it to its 1/16 px map itself (BM does not)
                 mode=SGBM_MODES[config.sgbm_mode],
             )
 
-    def _make_bm(self, block: int, num: int, min_disparity: int) -> cv2.StereoBM:
+    def _make_bm(self, block: int, num: int, min_disparity: int, *, speckle: bool = True) -> cv2.StereoBM:
         c = self.config
         bm = cv2.StereoBM_create(numDisparities=num, blockSize=block)
         bm.setMinDisparity(min_disparity)
         bm.setPreFilterCap(c.prefilter_cap)
         bm.setTextureThreshold(c.texture_threshold)
         bm.setUniquenessRatio(c.uniqueness_ratio)
-        bm.setSpeckleWindowSize(c.speckle_window_size)
-        bm.setSpeckleRange(c.speckle_range)
+        bm.setSpeckleWindowSize(c.speckle_window_size if speckle else 0)
+        # StereoBM hands speckleRange to filterSpeckles unscaled, in the 1/16 px units of its map (SGBM
+        # multiplies it by 16 itself): the configured px are scaled here.
+        bm.setSpeckleRange(c.speckle_range * DISPARITY_SCALE)
         bm.setDisp12MaxDiff(c.disp12_max_diff)
         return bm
+
+    def close(self) -> None:
+        """Stop the band threads (idempotent; a later :meth:`compute` starts them again)."""
+        pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=True)
+
+    def band_rows(self, height: int) -> list[tuple[int, int, int, int]]:
+        """(first, end) rows each band computes and (first, end) rows it contributes, for an image height.
+
+        Bands overlap by the matching block's and the pre-filter's half sizes plus a margin, so every
+        contributed row sees the same neighbourhood as in one whole-image call. Each band starts on an even
+        row (so every band that reaches the image bottom has the whole image's row parity): StereoBM treats
+        an image's last rows according to the parity of its height, and the result would otherwise differ
+        on the last valid row. tests/test_stereo.py checks the banded map is identical to one call.
+        """
+        c = self.config
+        overlap = c.block_size // 2 + self._bm.getPreFilterSize() // 2 + 2
+        overlap += overlap % 2
+        n = max(1, min(self._bands, height // (2 * overlap)))
+        cuts = [0] + [(height * k // n) & ~1 for k in range(1, n)] + [height]
+        return [(max(0, a - overlap), min(height, b + overlap), a, b) for a, b in itertools.pairwise(cuts)]
+
+    def _compute_bm(self, left: Image, right: Image) -> Disparity:
+        bands = self.band_rows(left.shape[0]) if self._bands > 1 else []
+        if len(bands) < 2:
+            return self._bm.compute(left, right)  # type: ignore[no-any-return]
+        pool = self._pool
+        if pool is None:
+            pool = self._pool = ThreadPoolExecutor(max_workers=self._bands - 1, thread_name_prefix="stereo-band")
+        # a small image gets fewer bands than configured, so some band matchers stay unused
+        futures = [pool.submit(bm.compute, left[lo:hi], right[lo:hi])
+                   for bm, (lo, hi, _, _) in zip(self._band_bm[1:], bands[1:], strict=False)]
+        lo0, hi0, a0, b0 = bands[0]
+        out = np.empty(left.shape, np.int16)
+        out[a0:b0] = self._band_bm[0].compute(left[lo0:hi0], right[lo0:hi0])[a0 - lo0:b0 - lo0]
+        for future, (lo, _, a, b) in zip(futures, bands[1:], strict=True):
+            out[a:b] = future.result()[a - lo:b - lo]
+        c = self.config
+        if c.speckle_window_size > 0:  # as StereoBM does it inside compute(), on the whole map
+            cv2.filterSpeckles(out, self.invalid_value, c.speckle_window_size, c.speckle_range * DISPARITY_SCALE)
+        return out
 
     @property
     def invalid_value(self) -> int:
@@ -137,7 +191,7 @@ class DisparityMatcher:
         if self._sgbm is not None:
             disparity: Disparity = self._sgbm.compute(left, right)
             return disparity
-        disparity = self._bm.compute(left, right)
+        disparity = self._compute_bm(left, right)
         if self._coarse is not None:
             coarse = self._coarse.compute(
                 cv2.resize(left, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA),
