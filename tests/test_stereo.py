@@ -231,3 +231,31 @@ def test_speckle_range_is_in_pixels_for_both_matchers() -> None:
         expected = raw.copy()
         cv2.filterSpeckles(expected, m.invalid_value, 80, 2 * 16)  # 2 px in the map's 1/16 px units
         assert np.array_equal(filtered, expected), matcher
+
+
+@pytest.mark.parametrize("bands", [1, 2, 3])
+def test_rectification_fused_into_the_bands_gives_the_same_map(bands: int) -> None:
+    """compute_rectified (each band thread remaps its own rows) == rectify the whole pair, then match."""
+    import dataclasses as dc
+
+    scene = obstacle_scene(seed=24)
+    ideal = StereoCalibration.ideal(320, 240, 178.0, 0.06)
+    distorted = dc.replace(ideal, D1=np.array([[-0.05, 0.01, 0.0, 0.0, 0.0]]),
+                           D2=np.array([[0.04, -0.01, 0.0, 0.0, 0.0]]))
+    reference = DisparityMatcher(VisionConfig(match_bands=1))
+    matcher = DisparityMatcher(VisionConfig(match_bands=bands))
+    try:
+        assert matcher.fuses_rectification == (bands > 1)
+        for calibration in (ideal, distorted):
+            rectifier = Rectifier(calibration)
+            assert rectifier.identity == (calibration is ideal)
+            expected = reference.compute(*rectifier.rectify(scene.left, scene.right))
+            got = matcher.compute_rectified(rectifier, scene.left, scene.right)
+            assert np.array_equal(got, expected), f"{int(np.sum(got != expected))} pixels differ"
+            rows = rectifier.rectify_rows(scene.left, scene.right, 50, 90)
+            full = rectifier.rectify(scene.left, scene.right)
+            assert all(np.array_equal(r, f[50:90]) for r, f in zip(rows, full, strict=True))
+        with pytest.raises(ValueError, match="calibration"):
+            matcher.compute_rectified(Rectifier(ideal), scene.left[:, :100], scene.right[:, :100])
+    finally:
+        matcher.close()

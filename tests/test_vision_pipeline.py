@@ -263,3 +263,20 @@ def test_maps_cross_zenoh_loopback_and_decode(scene):
     header, disparity = decode_map(received[-1])
     assert disparity.shape == (240, 320)
     assert header.nearest_m == pytest.approx(2 / 3.6 * 320 * 0.06 / BOX_D, rel=0.03)
+
+
+def test_banded_matching_publishes_the_same_maps(scene, tmp_path):
+    """vision.match_bands = 2 (rectification fused into the band threads) changes no byte of a map."""
+    import dataclasses
+
+    ideal = StereoCalibration.ideal(320, 240, 178.0, 0.06)
+    path = tmp_path / "distorted.yaml"
+    dataclasses.replace(ideal, D1=np.array([[-0.05, 0.01, 0.0, 0.0, 0.0]])).save(path)
+    maps = {}
+    frames = [frame(scene.merged(), seq) for seq in range(3)]  # one capture time each, for both runs
+    for bands in (1, 2):
+        worker = VisionWorker(ScriptedCamera([]), {"calibration": str(path), "match_bands": bands}, lambda m: None)
+        maps[bands] = [worker.process(f) for f in frames]
+        assert worker.status()["calibration"] != "nominal"
+        worker._matcher.close()
+    assert all(m is not None for m in maps[1]) and maps[1] == maps[2]

@@ -201,9 +201,14 @@ class VisionWorker:
             left, right = self._split(frame)
             t1 = time.perf_counter()
             rectifier, flags = self._rectifier_for(left.shape[1], left.shape[0])
-            left, right = rectifier.rectify(left, right)
-            t2 = time.perf_counter()
-            disparity = self._matcher.compute(np.ascontiguousarray(left), np.ascontiguousarray(right))
+            if self._matcher.fuses_rectification:
+                # banded StereoBM: each band thread remaps its own rows, so the "rectify" stage is inside "match"
+                t2 = time.perf_counter()
+                disparity = self._matcher.compute_rectified(rectifier, left, right)
+            else:
+                left, right = rectifier.rectify(left, right)
+                t2 = time.perf_counter()
+                disparity = self._matcher.compute(np.ascontiguousarray(left), np.ascontiguousarray(right))
             t3 = time.perf_counter()
             cal = rectifier.calibration
             c = self.config

@@ -77,6 +77,20 @@ class Rectifier:
             cv2.remap(right, m1r, m2r, cv2.INTER_LINEAR),
         )
 
+    def rectify_rows(self, left: Image, right: Image, first: int, end: int) -> tuple[Image, Image]:
+        """Rows ``first:end`` of the rectified pair, from the whole raw eye images (remap is per output pixel,
+        so these are exactly the same rows of :meth:`rectify`'s result)."""
+        expected = (self.calibration.image_height, self.calibration.image_width)
+        if left.shape[:2] != expected or right.shape[:2] != expected:
+            raise ValueError(f"eye images {left.shape[:2]} / {right.shape[:2]} do not match the calibration {expected}")
+        if self.identity:
+            return np.ascontiguousarray(left[first:end]), np.ascontiguousarray(right[first:end])
+        (m1l, m2l), (m1r, m2r) = self._maps
+        return (
+            cv2.remap(left, m1l[first:end], m2l[first:end], cv2.INTER_LINEAR),
+            cv2.remap(right, m1r[first:end], m2r[first:end], cv2.INTER_LINEAR),
+        )
+
 
 class DisparityMatcher:
     """Left-eye disparity of a rectified grey pair, by the configured matcher.
@@ -159,19 +173,41 @@ class DisparityMatcher:
         cuts = [0] + [(height * k // n) & ~1 for k in range(1, n)] + [height]
         return [(max(0, a - overlap), min(height, b + overlap), a, b) for a, b in itertools.pairwise(cuts)]
 
-    def _compute_bm(self, left: Image, right: Image) -> Disparity:
+    @property
+    def fuses_rectification(self) -> bool:
+        """Whether :meth:`compute_rectified` rectifies band by band on the band threads (banded ``bm``)."""
+        return self._bands > 1 and self._coarse is None and self._sgbm is None
+
+    def compute_rectified(self, rectifier: Rectifier, left: Image, right: Image) -> Disparity:
+        """:meth:`compute` of the rectified pair: the same map, but with :attr:`fuses_rectification` each band
+        thread remaps only its own rows (with their overlap), so rectification runs in parallel too."""
+        if not self.fuses_rectification:
+            return self.compute(*rectifier.rectify(left, right))
+        if left.ndim != 2 or right.ndim != 2 or left.shape != right.shape:
+            raise ValueError(f"need two grey images of one size, got {left.shape} and {right.shape}")
+        return self._compute_bm(left, right, rectifier)
+
+    def _compute_bm(self, left: Image, right: Image, rectifier: Rectifier | None = None) -> Disparity:
         bands = self.band_rows(left.shape[0]) if self._bands > 1 else []
         if len(bands) < 2:
+            if rectifier is not None:
+                left, right = rectifier.rectify(left, right)
             return self._bm.compute(left, right)  # type: ignore[no-any-return]
         pool = self._pool
         if pool is None:
             pool = self._pool = ThreadPoolExecutor(max_workers=self._bands - 1, thread_name_prefix="stereo-band")
+
+        def band(bm: cv2.StereoBM, first: int, end: int) -> Disparity:
+            if rectifier is None:
+                return bm.compute(left[first:end], right[first:end])  # type: ignore[no-any-return]
+            return bm.compute(*rectifier.rectify_rows(left, right, first, end))  # type: ignore[no-any-return]
+
         # a small image gets fewer bands than configured, so some band matchers stay unused
-        futures = [pool.submit(bm.compute, left[lo:hi], right[lo:hi])
+        futures = [pool.submit(band, bm, lo, hi)
                    for bm, (lo, hi, _, _) in zip(self._band_bm[1:], bands[1:], strict=False)]
         lo0, hi0, a0, b0 = bands[0]
         out = np.empty(left.shape, np.int16)
-        out[a0:b0] = self._band_bm[0].compute(left[lo0:hi0], right[lo0:hi0])[a0 - lo0:b0 - lo0]
+        out[a0:b0] = band(self._band_bm[0], lo0, hi0)[a0 - lo0:b0 - lo0]
         for future, (lo, _, a, b) in zip(futures, bands[1:], strict=True):
             out[a:b] = future.result()[a - lo:b - lo]
         c = self.config
