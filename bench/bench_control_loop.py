@@ -150,7 +150,7 @@ def console_main(port: int, seconds: float, rate: float) -> int:
     return 0
 
 
-def start_load(kind: str, service: EdgeService) -> tuple[Any, threading.Event]:
+def start_load(kind: str, service: EdgeService, vision_bands: int = 1) -> tuple[Any, threading.Event]:
     stop = threading.Event()
     if kind == "vision":
         from robot_edge.vision.pipeline import VisionWorker
@@ -158,7 +158,8 @@ def start_load(kind: str, service: EdgeService) -> tuple[Any, threading.Event]:
         camera = SyntheticCamera().camera
         camera.connect()
         assert service.transport is not None
-        worker = VisionWorker(camera, {"matcher": "bm", "block_size": 21}, service.transport.publish_disparity)
+        worker = VisionWorker(camera, {"matcher": "bm", "block_size": 21, "match_bands": vision_bands},
+                              service.transport.publish_disparity)
         worker.start()
         return (worker, camera), stop
     if kind == "busy":
@@ -186,7 +187,7 @@ def stop_load(kind: str, handle: Any, stop: threading.Event) -> dict[str, Any]:
     return {}
 
 
-def run(rate: float, seconds: float, load: str, **edge: Any) -> dict[str, Any]:
+def run(rate: float, seconds: float, load: str, vision_bands: int = 1, **edge: Any) -> dict[str, Any]:
     port = free_port()
     service = EdgeService(edge_config(port, rate, seconds, **edge))
     service.start()
@@ -194,7 +195,7 @@ def run(rate: float, seconds: float, load: str, **edge: Any) -> dict[str, Any]:
     starts: list[float] = []
     service.loop.tick_hook = lambda report: starts.append(report.now)
     console = console_process(port, seconds + 3.0)
-    handle, stop = start_load(load, service)
+    handle, stop = start_load(load, service, vision_bands)
     deadline = time.monotonic() + 20
     while service.loop.safety_state != "running" and time.monotonic() < deadline:
         time.sleep(0.01)  # the console process starting and taking control
@@ -225,6 +226,7 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--rates", type=float, nargs="+", default=[100.0, 500.0, 1000.0])
     parser.add_argument("--load", choices=["vision", "busy", "none"], default="vision")
+    parser.add_argument("--vision-bands", type=int, default=1, help="vision.match_bands of the vision load")
     parser.add_argument("--spin-margin", type=float, default=None, help="s; override edge.spin_margin")
     parser.add_argument("--realtime", type=int, default=0,
                         help="edge.realtime_priority: SCHED_FIFO priority of the control thread (0: normal)")
@@ -244,7 +246,7 @@ def main() -> int:
           " vision fps |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for rate in args.rates:
-        r = run(rate, args.seconds, args.load, **edge)
+        r = run(rate, args.seconds, args.load, args.vision_bands, **edge)
         fps = r.get("vision_fps")
         print(f"| {rate:.0f} | {r['ticks']} | {r['p50_us']:.0f} | {r['p99_us']:.0f} | {r['max_us']:.0f} | "
               f"{r['overrun_pct']:.3f} | {r['work_p99_us']:.0f} | {'' if fps is None else f'{fps:.1f}'} |")
