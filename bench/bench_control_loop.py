@@ -241,7 +241,8 @@ def main() -> int:
     if args.spin_margin is not None:
         edge["spin_margin"] = args.spin_margin
     print(f"# control-loop jitter, load={args.load}, {args.seconds:g} s per rate, 50 Hz intents over Zenoh, "
-          f"SCHED_FIFO control {args.realtime or 'off'}, other threads {args.process_priority or 'off'}")
+          f"SCHED_FIFO control {args.realtime or 'off'}, other threads {args.process_priority or 'off'}"
+          + (f", vision match_bands {args.vision_bands}" if args.load == "vision" else ""))
     print("| rate (Hz) | ticks | period error p50 (us) | p99 (us) | max (us) | overruns (%) | tick work p99 (us) |"
           " vision fps |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
