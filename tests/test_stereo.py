@@ -145,7 +145,11 @@ def test_nearest_obstacle_matches_a_sorting_oracle(d, min_pixels):
         assert near is None
     else:
         assert near is not None
-        assert near.distance_m == pytest.approx(100.0 * 0.05 * 16 / values[min_pixels - 1])
+        kth = values[min_pixels - 1]
+        assert near.distance_m == pytest.approx(100.0 * 0.05 * 16 / kth)
+        # the position: median column and row of the window pixels at or nearer than that distance
+        ys, xs = np.nonzero(d[rows, cols] >= kth)
+        assert near.x == float(np.median(xs)) + cols.start and near.y == float(np.median(ys)) + rows.start
 
 
 def test_config_validation_names_the_key():

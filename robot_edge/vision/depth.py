@@ -71,10 +71,20 @@ def nearest_obstacle(
     if from_top.size == 0 or from_top[-1] < min_pixels:
         return None
     kth = int(counts.size - 1 - np.searchsorted(from_top, min_pixels))
-    ys, xs = np.nonzero(patch >= kth)
+    near = patch >= kth
     distance = focal_px * baseline_m * DISPARITY_SCALE / kth
     return Nearest(
         distance_m=float(distance),
-        x=float(np.median(xs)) + cols.start,
-        y=float(np.median(ys)) + rows.start,
+        x=_median_index(np.count_nonzero(near, axis=0)) + cols.start,
+        y=_median_index(np.count_nonzero(near, axis=1)) + rows.start,
     )
+
+
+def _median_index(counts: NDArray[np.intp]) -> float:
+    """np.median of the indices i repeated counts[i] times (the median column or row of a mask), from the
+    histogram alone: cheaper than listing the pixels with np.nonzero."""
+    cumulative = np.cumsum(counts)
+    n = int(cumulative[-1])
+    lower = int(np.searchsorted(cumulative, (n - 1) // 2, side="right"))  # index of sorted element (n-1)//2
+    upper = int(np.searchsorted(cumulative, n // 2, side="right"))  # and of element n//2
+    return (lower + upper) / 2.0
