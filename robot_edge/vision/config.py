@@ -76,10 +76,12 @@ class VisionConfig:
     """Map downsampling factor for thin links (1: full resolution; each k x k block keeps its nearest value)."""
     zstd_level: int = 1
     """zstd level of the map codec (1 is fastest; higher levels gain little on disparity maps)."""
-    match_bands: int = 1
-    """StereoBM (``bm``, ``bm_dense``) in this many horizontal bands computed on parallel threads (1: one call on
-    the whole image). The map is identical to one call (tested); whether it is faster depends on a free core:
-    docs/benchmarks.md has the figures."""
+    match_bands: int = 2
+    """StereoBM (``bm``, ``bm_dense``) in this many horizontal bands computed on parallel threads, each also
+    remapping its own rows (1: one call on the whole image). The map is identical to one call (tested). On the
+    2-core robot PC two bands take the pipeline from 7.8 to 6.4 ms per frame and leave the control loop's
+    timing as it was; when another process already fills the second core they cost about 10 % instead
+    (docs/benchmarks.md), so a robot PC with one free core less sets 1."""
     num_threads: int = 1
     """cv2.setNumThreads for the whole process when the worker starts: 0 or 1 run OpenCV sequentially, -1
     restores OpenCV's default (all cores). 1 leaves the robot PC's other core to the control loop; StereoBM at
