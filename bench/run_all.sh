@@ -16,6 +16,7 @@ for cmd in \
   "bench_control_loop.py --seconds 10 --load vision" \
   "bench_command_latency.py --seconds 10" \
   "bench_vision.py --seconds 30" \
+  "bench_match_bands.py --frames 1200" \
   "bench_codec.py" \
   "bench_sim.py" \
   "bench_console.py --seconds 10" \
