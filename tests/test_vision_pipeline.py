@@ -280,3 +280,37 @@ def test_banded_matching_publishes_the_same_maps(scene, tmp_path):
         assert worker.status()["calibration"] != "nominal"
         worker._matcher.close()
     assert all(m is not None for m in maps[1]) and maps[1] == maps[2]
+
+
+class CalibratedCamera(ScriptedCamera):
+    """A driver that knows its own calibration, as the simulated camera does (or fails to tell it)."""
+
+    def __init__(self, calibration) -> None:
+        super().__init__([])
+        self._own = calibration
+
+    def calibration(self):
+        if isinstance(self._own, BaseException):
+            raise self._own
+        return self._own
+
+
+def test_a_camera_that_knows_its_calibration_is_used_without_a_file(scene, tmp_path):
+    own = StereoCalibration.ideal(320, 240, 250.0, 0.06)
+    worker = VisionWorker(CalibratedCamera(own), {}, lambda m: None)
+    header, _ = decode_map(worker.process(frame(scene.merged())))
+    status = worker.status()
+    assert status["calibration"] == "camera:scripted" and not any("nominal" in w for w in status["warnings"])
+    assert header.flags & FLAG_CALIBRATED and header.focal_px == pytest.approx(250.0)
+    # a calibration file named in the configuration wins over the camera's own
+    path = tmp_path / "cal.yaml"
+    StereoCalibration.ideal(320, 240, 200.0, 0.05).save(path)
+    worker = VisionWorker(CalibratedCamera(own), {"calibration": str(path)}, lambda m: None)
+    header, _ = decode_map(worker.process(frame(scene.merged())))
+    assert header.focal_px == pytest.approx(200.0) and worker.status()["calibration"].startswith("file:")
+    # a driver that fails to tell its calibration: the nominal camera, the error counted, never a crash
+    worker = VisionWorker(CalibratedCamera(RuntimeError("no calibration today")), {}, lambda m: None)
+    header, _ = decode_map(worker.process(frame(scene.merged())))
+    status = worker.status()
+    assert not header.flags & FLAG_CALIBRATED and status["calibration"] == "nominal"
+    assert "no calibration today" in (status["last_error"] or "")

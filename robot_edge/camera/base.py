@@ -205,6 +205,12 @@ class Camera(abc.ABC):
         """Whether the source is delivering now (drivers with a device that can vanish override this)."""
         return True
 
+    def calibration(self) -> Any:
+        """The camera's own exact calibration (a :class:`robot_edge.vision.calibration.StereoCalibration`) when
+        the driver knows it, else None. Only the simulated camera does; a real one is calibrated with
+        ``tetra calibrate`` and its file named in ``vision.calibration``, which wins over this."""
+        return None
+
     @abc.abstractmethod
     def _connect(self) -> None:
         """Open the source (see :meth:`connect`)."""

@@ -319,6 +319,11 @@ class VisionWorker:
     def _load_calibration(self) -> None:
         path_text = self.config.calibration
         if not path_text:
+            own = self._camera_calibration()
+            if own is not None:  # the simulated camera knows its exact calibration
+                self._file_calibration = own
+                self._calibration_source = f"camera:{getattr(self.camera, 'driver', '?')}"
+                return
             self._warn("no calibration file (vision.calibration is not set): using the paper's nominal camera "
                        "(60 mm baseline, 2 mm lens, no rectification); depth is approximate")  # fmt: skip
             return
@@ -336,6 +341,18 @@ class VisionWorker:
             self._error(str(exc))
             return
         self._calibration_source = f"file:{path}"
+
+    def _camera_calibration(self) -> StereoCalibration | None:
+        """The camera driver's own calibration (:meth:`Camera.calibration`), or None; never raises."""
+        own = getattr(self.camera, "calibration", None)
+        if not callable(own):
+            return None
+        try:
+            calibration = own()
+        except Exception as exc:  # a driver bug must not stop the vision: fall back to the nominal camera
+            self._error(f"camera calibration: {type(exc).__name__}: {exc}")
+            return None
+        return calibration if isinstance(calibration, StereoCalibration) else None
 
     def _rectifier_for(self, width: int, height: int) -> tuple[Rectifier, int]:
         """The rectifier for eyes of this size (built once per size) and the header flags that go with it."""
