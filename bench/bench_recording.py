@@ -9,6 +9,8 @@ being one phase of each mode:
 - ``tap``: the ``tetra edge --record`` path: a Recorder opened with ``recording.open_recording`` and
   handed to the edge's transport (``EdgeTransport.recorder``), which offers it every state and map it
   puts and every intent it receives, in-process;
+- ``tap_plain``: the same without the writer stepping aside for the control ticks
+  (``Recorder.step_aside_for``, which ``tetra edge --record`` sets to the control loop's pacer);
 - ``subscriber``: a Recorder subscribed to ``tetra/<id>/**`` on the edge's session
   (``Recorder.start(session)``, how ``tetra record`` and ``tetra console --record`` record, and how the
   edge's ``--record`` did before): Zenoh delivers every sample a second time inside the edge.
@@ -159,13 +161,14 @@ def main() -> int:
     parser.add_argument("--phase", type=float, default=4.0, help="seconds per phase")
     parser.add_argument("--rounds", type=int, default=6, help="number of rounds (one phase of each mode)")
     parser.add_argument("--modes", default="off,tap,subscriber",
-                        help="comma-separated phases of a round: off, tap (the edge's --record), subscriber")
+                        help="comma-separated phases of a round: off, tap (the edge's --record), tap_plain (without "
+                             "stepping aside for the ticks), subscriber")
     parser.add_argument("--map-rate", type=float, default=60.0)
     parser.add_argument("--state-rate", type=float, default=100.0)
     args = parser.parse_args()
     modes = [m.strip() for m in args.modes.split(",") if m.strip()]
-    if not modes or any(m not in ("off", "tap", "subscriber") for m in modes) or "off" not in modes:
-        parser.error(f"--modes {args.modes!r}: expected off plus any of tap, subscriber")
+    if not modes or any(m not in ("off", "tap", "tap_plain", "subscriber") for m in modes) or "off" not in modes:
+        parser.error(f"--modes {args.modes!r}: expected off plus any of tap, tap_plain, subscriber")
 
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
@@ -219,9 +222,11 @@ def main() -> int:
                 recording = mode != "off"
                 recorder: Recorder | None = None
                 file = tmp / f"run{r}-{mode}.mcap"
-                if mode == "tap":  # exactly what tetra edge --record does, minus the start-up replies
+                if mode in ("tap", "tap_plain"):  # what tetra edge --record does, minus the start-up replies
                     recorder = open_recording(file, ROBOT)
                     assert recorder is not None
+                    if mode == "tap":
+                        recorder.step_aside_for(service.loop.pacer.next_deadline)
                     service.transport.recorder = recorder
                 elif mode == "subscriber":
                     recorder = Recorder(file, ROBOT).start(service.transport.session)
@@ -272,7 +277,7 @@ def main() -> int:
         return f"{min(vals):.1f}-{max(vals):.1f}"
 
     names = {"off": "off", "tap": "on: edge --record (in-process tap)",
-             "subscriber": "on: subscriber on the edge's session"}
+             "tap_plain": "on: tap, writer not stepping aside", "subscriber": "on: subscriber on the edge's session"}
     off_cpu = median("cpu", "off")
     print()
     print(f"## Recording (bench/bench_recording.py, {args.rounds} x ({', '.join(modes)}), {args.phase:g} s each)")

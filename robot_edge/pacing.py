@@ -175,6 +175,11 @@ class Pacer:
         self._next = deadline + self.period
         return TickTiming(now=now, deadline=deadline, dt=dt, missed=missed)
 
+    def next_deadline(self) -> float | None:
+        """The deadline of the next tick on the pacer's clock (None before :meth:`start`). Safe to read from
+        another thread: the recorder's writer uses it to keep off the GIL when a tick is due."""
+        return self._next
+
     def done(self, started: float) -> float:
         """End the tick that started at ``started``; returns its work time (s). Counts an overrun if late."""
         end = self._clock()

@@ -94,6 +94,11 @@ _YIELD: Final = 0.0001
 """s. The writer sleeps this long after each :data:`_SLICE` of work on a batch: a real sleep releases the GIL
 and leaves it free, so a control thread that wakes up meanwhile takes it at once instead of waiting up to an
 interpreter switch interval (5 ms)."""
+_STEP_ASIDE: Final = 0.0006
+"""s. With :meth:`Recorder.step_aside_for`, the writer starts no message this close before a control tick is
+due: a 0.2 ms slice, one message (<= 0.1 ms), the pacer's spin margin (0.2 ms) and a wake-up (0.1 ms)."""
+_AFTER_TICK: Final = 0.0002
+"""s. How long after the deadline the writer sleeps when it stepped aside: the tick has started by then."""
 _SLICE: Final = 0.0002
 """s. Longest stretch the writer works on queued messages without yielding the GIL (messages cost 10-40 us
 each, so a 50 ms batch yields a few times; sleeping after every message cost more CPU in wake-ups than the
@@ -506,6 +511,7 @@ class Recorder:
         self._bytes_written = 0
         self._started_ns = 0
         self._callback_errors = 0
+        self._next_tick: Callable[[], float | None] | None = None
         self._queries_pending = False
         self._queries_answered: set[str] = set()  # metadata names already recorded from a reply
         self._replies_pending: list[tuple[str, str, bytes]] = []
@@ -616,6 +622,28 @@ class Recorder:
                           timeout)
         return self.status()
 
+    def step_aside_for(self, next_deadline: Callable[[], float | None] | None) -> None:
+        """Keep the writer off the GIL when a control tick is due: before each message it asks
+        ``next_deadline()`` (a time on ``time.monotonic``, e.g. :meth:`robot_edge.pacing.Pacer.next_deadline`)
+        and, within :data:`_STEP_ASIDE` of it, sleeps until just after it. The edge's ``--record`` sets its
+        control loop's pacer here, so the writer never holds the GIL when the control thread wakes. None
+        turns it off."""
+        self._next_tick = next_deadline
+
+    def _step_aside(self) -> None:
+        next_deadline = self._next_tick
+        if next_deadline is None:
+            return
+        try:
+            deadline = next_deadline()
+        except Exception:  # a pacer being torn down: just write
+            return
+        if deadline is None:
+            return
+        until = deadline - time.monotonic()
+        if 0.0 < until < _STEP_ASIDE:
+            time.sleep(until + _AFTER_TICK)
+
     def _undeclare(self) -> None:
         for sub in self._subscribers:
             try:
@@ -724,6 +752,7 @@ class Recorder:
                     more = bool(self._queue)
                 if item is None:
                     break
+                self._step_aside()
                 self._write(item)
                 if more and time.perf_counter() - slice_start >= _SLICE:
                     time.sleep(_YIELD)

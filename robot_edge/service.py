@@ -165,6 +165,9 @@ class EdgeService:
                 raise RegulatorError(f"writing rest pressures at start-up failed: {self.loop.errors.items[-1]}")
             self.transport = EdgeTransport(cfg, inbox, info_reply=self._info(), config_reply=self._config_reply(),
                                            recorder=self.recorder)
+            step_aside = getattr(self.recorder, "step_aside_for", None)
+            if callable(step_aside):  # the recorder's writer keeps off the GIL when a control tick is due
+                step_aside(self.loop.pacer.next_deadline)
             self.transport.open()
             self._start_ground_truth()
             self._start_vision()

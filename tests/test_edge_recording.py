@@ -120,6 +120,8 @@ tau = 0.0
         service = services[0]
         transport = service.transport
         assert service.recorder is not None and transport.recorder is service.recorder
+        # its writer steps aside for the control loop's ticks
+        assert service.recorder._next_tick == service.loop.pacer.next_deadline
         transport.open_sim_pose()
         with zenoh.open(loopback_config(connect=f"tcp/127.0.0.1:{port}")) as console:
             token = console.liveliness().declare_token(keys.console_liveliness(robot, "op"))

@@ -225,6 +225,54 @@ def test_recorder_started_before_the_robot_asks_for_its_info_when_it_appears(tmp
     assert "tetra.config" not in summary.metadata  # never answered: absent, not invented
 
 
+def test_writer_steps_aside_when_a_control_tick_is_due(tmp_path: Path) -> None:
+    """With step_aside_for(pacer.next_deadline) the writer asks before every message and never starts one
+    within _STEP_ASIDE of a due tick; a failing deadline source does not stop the recording."""
+    from robot_edge import recording
+
+    asked: list[tuple[float, float]] = []  # (time asked, the deadline answered)
+    period = 0.002
+
+    def next_deadline() -> float:
+        now = time.monotonic()
+        deadline = (now // period + 1) * period  # a 500 Hz pacer's grid
+        asked.append((now, deadline))
+        return deadline
+
+    messages = session_messages(seconds=0.3)
+    recorder = Recorder(tmp_path / "aside.mcap", ROBOT, flush_interval=0.05).open()
+    starts: list[float] = []
+    write = recorder._write
+
+    def timed_write(item: Any) -> None:
+        starts.append(time.monotonic())
+        write(item)
+
+    recorder._write = timed_write  # type: ignore[method-assign]
+    recorder.step_aside_for(next_deadline)
+    for _, key, payload in messages:
+        assert recorder.offer(key, payload)
+    assert wait_for(lambda: recorder.counters.written == len(messages))
+    assert len(asked) >= len(messages)
+    assert any(d - t < recording._STEP_ASIDE for t, d in asked)  # it did meet due ticks on the 500 Hz grid
+    # Without stepping aside, about 30 % of the writes (0.6 of every 2 ms) would start that close to a tick;
+    # a few may still, if the writer is preempted between its check and the write on a busy machine.
+    close = [t for t in starts if (t // period + 1) * period - t < recording._STEP_ASIDE - 0.0001]
+    assert len(close) <= 0.1 * len(starts), f"{len(close)} of {len(starts)} writes started just before a tick"
+
+    def broken() -> float:
+        raise RuntimeError("pacer gone")
+
+    recorder.step_aside_for(broken)
+    for _, key, payload in messages[:20]:
+        assert recorder.offer(key, payload)
+    status = recorder.close()
+    assert status["error"] is None and status["written"] == len(messages) + 20
+    recorded, summary = read_all(tmp_path / "aside.mcap")
+    assert summary.complete and [m.payload() for m in recorded if m.on_wire][:len(messages)] == [
+        p for _, _, p in messages]
+
+
 def test_recorder_moves_to_a_new_session_and_keeps_one_file(tmp_path: Path) -> None:
     """A console that reconnects hands the recorder its new session: one file, both sessions' traffic."""
     import zenoh
