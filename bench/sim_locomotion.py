@@ -6,7 +6,7 @@ and the MuJoCo model, and prints the displacement along the starting heading, th
 heading change, the forward speed and the largest body tilt. Then the CoG-shift comparison of a fast crawl
 and the forward speed against the stick.
 
-    MUJOCO_GL=egl .venv/bin/python bench/sim_locomotion.py            # the full spread (~27 x 6 runs)
+    MUJOCO_GL=egl .venv/bin/python bench/sim_locomotion.py            # the full spread (27 x 8 runs)
     MUJOCO_GL=egl .venv/bin/python bench/sim_locomotion.py --quick    # nominal point only
 
 Results go into docs/benchmarks.md ("Simulated robot").
@@ -38,6 +38,10 @@ COMMANDS = {
     "fwd+left": GaitCommand(sigma_x=-0.06, sigma_y=0.10),
     "turn right": GaitCommand(sigma_x=0.12),
     "turn left": GaitCommand(sigma_x=-0.12),
+    # Stick hard to one side, barely forward: eq. (10) gives rho3 = 0.071 m, rho4 = 0.0008 m (Limb3 alone) and
+    # the mirror image (Limb4 alone): one rear thruster should push forward and turn the robot away from its side.
+    "Limb3 alone": GaitCommand(sigma_x=0.08, sigma_y=0.011),
+    "Limb4 alone": GaitCommand(sigma_x=-0.08, sigma_y=0.011),
 }
 
 

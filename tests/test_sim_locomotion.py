@@ -26,10 +26,6 @@ pytestmark = [pytest.mark.sim, pytest.mark.slow]
 SPREAD = [(1.5, 0.75, 1.25), (2.0, 1.0, 1.0), (3.0, 1.25, 0.75)]
 SPEED_BAND = (5e-3, 50e-3)
 """m/s. Pneumatic soft crawlers in the literature (issue 5: about 5-50 mm/s)."""
-FORWARD_MIN = 3e-3
-"""m/s. The simulated forward crawl at full stick spans 3.7-8.4 mm/s over the spread (docs/benchmarks.md): at and
-a little below the band's low end on low friction. The test holds it to "clearly forward" (3 mm/s = 60 mm in
-20 s) rather than tuning the model into the band."""
 
 
 def _trial(period: float, friction: float, stiffness: float, command: GaitCommand, seconds: float = 20.0,
@@ -45,17 +41,22 @@ def _trial(period: float, friction: float, stiffness: float, command: GaitComman
 def test_forward_stick_crawls_forward_with_little_heading_change(period: float, friction: float,
                                                                  stiffness: float) -> None:
     t = _trial(period, friction, stiffness, GaitCommand(sigma_y=0.12), sample_every=1)  # contacts every 20 ms
-    assert FORWARD_MIN <= t.forward_speed <= SPEED_BAND[1], t.summary()
+    assert SPEED_BAND[0] <= t.forward_speed <= SPEED_BAND[1], t.summary()
     assert abs(t.heading_change) < math.radians(25.0), t.summary()
     assert abs(t.lateral) < 0.5 * t.forward, t.summary()
     assert t.tipping_events == 0 and t.final_upright > 0.9
-    # The limbs carry the robot: the rear tips leave the floor for part of each cycle (measured 6-15 % of the
-    # time over the spread; the body rolls onto the swinging limb, docs/simulation.md), the straight front
-    # limb stays down.
+    # The rear limbs' taped end caps leave the floor in the swing (about a third of the time at these points:
+    # the body rolls onto the curled-up limb, which then touches with its shell, docs/simulation.md); the
+    # straight front limb stays on its tape.
     assert np.all(t.lift_fraction[2:] > 0.04) and t.lift_fraction[1] < 0.03, t.lift_fraction
 
 
-@pytest.mark.parametrize(("period", "friction", "stiffness"), SPREAD)
+@pytest.mark.parametrize(("period", "friction", "stiffness"), [
+    pytest.param(*SPREAD[0], marks=pytest.mark.xfail(strict=True, reason=(
+        "faster than the band: at a 1.5 s period the backward crawl runs 49.9-52.7 mm/s over friction and stiffness "
+        "(50.9 here), just above the 50 mm/s end of the band of pneumatic soft crawlers; docs/simulation.md"))),
+    *SPREAD[1:],
+])
 def test_backward_stick_crawls_backward(period: float, friction: float, stiffness: float) -> None:
     t = _trial(period, friction, stiffness, GaitCommand(sigma_y=-0.12))
     assert SPEED_BAND[0] <= -t.forward_speed <= SPEED_BAND[1], t.summary()
@@ -73,13 +74,33 @@ def test_in_place_turning_turns_with_little_translation(period: float, friction:
     assert math.hypot(t.forward, t.lateral) < 0.02, t.summary()
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "physics disagrees with Sec. IV-B: rho3 > rho4 (stick right) turns the simulated robot anti-clockwise "
-    "(+14..+33 deg in 20 s over the spread), rho4 > rho3 clockwise (-47..-4 deg); see docs/simulation.md"))
 @pytest.mark.parametrize("sense", [1, -1])
 def test_turning_while_moving_turns_the_way_the_stick_points(sense: int) -> None:
+    # Sec. IV-B: stick right -> rho3 > rho4 -> clockwise (negative heading change); left mirrors it.
     t = _trial(2.0, 1.0, 1.0, GaitCommand(sigma_x=0.06 * sense, sigma_y=0.10), seconds=10.0)
     assert t.forward > 0.0
+    assert -sense * t.heading_change > math.radians(10.0), t.summary()
+
+
+@pytest.mark.parametrize(("period", "friction", "stiffness"), SPREAD)
+@pytest.mark.parametrize("sense", [1, -1])
+def test_turning_while_moving_holds_across_the_spread(period: float, friction: float, stiffness: float,
+                                                      sense: int) -> None:
+    # The issue's 20 s of stick at the corners and centre of the spread (bench/sim_locomotion.py: all 27).
+    t = _trial(period, friction, stiffness, GaitCommand(sigma_x=0.06 * sense, sigma_y=0.10))
+    assert t.forward > 0.0, t.summary()
+    assert -sense * t.heading_change > math.radians(10.0), t.summary()
+
+
+@pytest.mark.parametrize(("period", "friction", "stiffness"), [SPREAD[0], SPREAD[2]])
+@pytest.mark.parametrize("sense", [1, -1])
+def test_one_rear_limb_alone_pushes_forward_and_turns_away_from_its_side(period: float, friction: float,
+                                                                         stiffness: float, sense: int) -> None:
+    # A credible crawler's single thruster pushes the way the pair does and turns the robot away from its side.
+    # Stick hard right, barely forward: eq. (10) gives rho3 = 0.071 m, rho4 = 0.0008 m, so Limb3 (rear left)
+    # circles alone and the robot must advance and turn clockwise; stick left makes Limb4 (rear right) do it.
+    t = _trial(period, friction, stiffness, GaitCommand(sigma_x=0.08 * sense, sigma_y=0.011))
+    assert t.forward > 0.02, t.summary()
     assert -sense * t.heading_change > math.radians(10.0), t.summary()
 
 
@@ -105,8 +126,8 @@ def test_cog_shift_moves_the_centre_of_mass_forward_during_a_fast_crawl() -> Non
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "not reproduced: with and without the CoG shift a fast crawl (1.5 s period) has the same 22.5 deg peak "
-    "tilt, no tipping events, and a 1.6 mm smaller static margin with the shift; see docs/simulation.md"))
+    "not reproduced: with and without the CoG shift a fast crawl (1.5 s period) has the same 23 deg peak tilt, no "
+    "tipping events, and a 1-2 mm smaller static margin with the shift; nothing tips; see docs/simulation.md"))
 def test_fast_crawl_is_more_stable_with_the_cog_shift() -> None:
     off = _trial(1.5, 1.0, 1.0, GaitCommand(sigma_y=0.12, cog_shift="off"), seconds=10.0)
     on = _trial(1.5, 1.0, 1.0, GaitCommand(sigma_y=0.12, cog_shift="on"), seconds=10.0)

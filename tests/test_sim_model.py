@@ -23,7 +23,14 @@ from common.kinematics.module import (
 )
 from common.kinematics.robot import limb_base_transforms, tip_positions
 from robot_edge.sim.config import SimCameraConfig, SimConfig, split_section
-from robot_edge.sim.model import build_mjcf, compile_model, hinge_angles
+from robot_edge.sim.model import (
+    TIP_PAD_HALF_ANGLE,
+    TIP_PAD_PROTRUSION,
+    build_mjcf,
+    compile_model,
+    hinge_angles,
+    tip_pad,
+)
 from robot_edge.sim.simulation import Simulation
 from robot_edge.sim.worlds import build_world
 
@@ -190,11 +197,68 @@ def test_standing_robot_carries_its_weight_with_little_sag() -> None:
     pose = sim.pose()
     rigid = -float(tip_positions(ROBOT, np.zeros(4), np.zeros(4))[:, 2].min()) + ROBOT.module.diameter / 2
     sag = rigid - pose.position[2]
-    # Measured 2.9 mm: 1.4 mm of soft-contact penetration plus 1.5 mm of hinge compliance.
+    # Measured 1.5 mm below a rigid robot on its shells' ends (the pads stand 1.5 mm proud where the robot
+    # touches): soft-contact penetration plus hinge compliance.
     assert 0.0 < sag < 4e-3, sag
     assert sim.tip_contacts()[1:].all() and not sim.tip_contacts()[0]
     assert pose.rotation[2, 2] > math.cos(math.radians(1.0))  # level
     assert np.linalg.norm(sim.data.qvel[:6]) < 1e-3  # at rest
+
+
+def test_tape_covers_the_end_cap_the_robot_stands_on_not_the_side_of_the_limb() -> None:
+    radius = ROBOT.module.diameter / 2.0
+    pad_r, offset = tip_pad(radius)
+
+    def proud(b: float) -> float:
+        """m. How far the pad's surface lies outside the shell's hemispherical end, at angle b from the axis."""
+        return offset * math.cos(b) + pad_r - radius  # support functions of the two spheres in direction b
+
+    assert proud(0.0) == pytest.approx(TIP_PAD_PROTRUSION, abs=1e-12)
+    assert proud(TIP_PAD_HALF_ANGLE) == pytest.approx(0.0, abs=1e-12)
+    standing = math.pi / 2 - (ROBOT.body.limb_angle - math.pi / 2)  # floor normal vs a straight limb's axis
+    assert math.degrees(standing) == pytest.approx(70.5, abs=0.1)
+    assert proud(standing) > 1e-3  # the standing robot is on the tape, clear of the soft contact's penetration
+    assert proud(math.pi / 2) < 0.0  # the side of the limb is shell
+
+
+def test_standing_robot_stands_on_its_taped_tips() -> None:
+    sim = Simulation(ROBOT, threaded=False)
+    sim.run_for(1.0)
+    pads = {int(g) for g in sim.layout.tip_geoms}
+    robot = {int(g) for g in sim.layout.robot_geoms}
+    tip_links = {int(sim.model.geom_bodyid[g]) for g in pads}
+    load: dict[int, float] = {}
+    force = np.zeros(6)
+    for i, c in enumerate(sim.data.contact[: sim.data.ncon]):
+        g = int(c.geom1) if int(c.geom1) in robot else int(c.geom2)
+        mujoco.mj_contactForce(sim.model, sim.data, i, force)
+        load[g] = load.get(g, 0.0) + float(force[0])
+    # Only the tip links of Limbs 2-4 touch: their pads, and the shell right beside a pad where the soft
+    # contact sinks in by more than the 1.5 mm the tape stands proud there (measured: 97 % on the pads).
+    limb1_tip = int(sim.model.geom_bodyid[sim.layout.tip_geoms[0]])
+    assert {int(sim.model.geom_bodyid[g]) for g in load} == tip_links - {limb1_tip}
+    assert sum(load[g] for g in pads if g in load) > 0.9 * sum(load.values()), load
+    assert sum(load.values()) == pytest.approx(ROBOT.body.total_mass * 9.81, rel=0.02)
+
+
+@pytest.mark.parametrize(("push", "slides"), [(1.0, False), (12.0, True)])
+def test_a_pushed_robot_sticks_below_the_friction_limit_and_slides_above_it(push: float, slides: bool) -> None:
+    # Coulomb's law as the oracle: the taped tips (mu 1.2) hold the 6.4 N robot against a sideways push well below
+    # about 7.7 N and let it slide beyond that. MuJoCo's soft contacts without the no-slip post-solve crept at
+    # 7.2 mm/s under 1 N (friction acting as a damper); with it the robot gives a fraction of a millimetre.
+    sim = Simulation(ROBOT, threaded=False)
+    sim.run_for(1.0)
+    sim.data.xfrc_applied[sim.layout.hub_body, 1] = push  # along world +Y: across Limb2, between Limb3 and Limb4
+    start = sim.pose().position.copy()
+    sim.run_for(1.0)
+    middle = sim.pose().position.copy()
+    sim.run_for(2.0)
+    end = sim.pose().position.copy()
+    if slides:
+        assert end[1] - middle[1] > 0.1, end - middle
+    else:
+        assert abs(middle[1] - start[1]) < 1e-3, middle - start  # the contacts' elastic give
+        assert abs(end[1] - middle[1]) < 1e-3, end - middle  # 0.25 mm in 2 s (14 mm without the post-solve)
 
 
 def test_set_pressures_validates_and_clamps() -> None:

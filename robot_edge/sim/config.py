@@ -35,6 +35,13 @@ class SimConfig:
     """Which world to build: "carpet" (flat floor), "obstacle_course" (Fig. 10/11), "ledge" (Fig. 9)."""
     timestep: float = 0.001
     """s. MuJoCo integration step (1 ms: stable with the stiff limbs below, their damping integrated implicitly)."""
+    noslip_iterations: int = 3
+    """Iterations of MuJoCo's no-slip post-solve on the contact friction. MuJoCo's soft contacts otherwise
+    let a sticking contact creep: the standing robot pushed sideways by 1 N (a seventh of what its taped
+    tips hold) slid at 7.2 mm/s for as long as it was pushed, so friction acted like a viscous damper and the
+    crawl measured that creep as much as the gait. With 3 iterations it gives a fraction of a millimetre and
+    then creeps at about 0.1 mm/s
+    (docs/simulation.md). 0 turns the post-solve off."""
     links_per_limb: int = 8
     """Capsule links per limb, each with two bending hinges at its base (the authors' PyBullet model: 8)."""
     regulator_tau: float = 0.15
@@ -55,12 +62,15 @@ class SimConfig:
     """kg m^2. Rotor-like inertia added to every hinge. The distal links alone are so light (about 10 g)
     that a stiff servo on them would need a step below 0.1 ms; the armature keeps a 1 ms step stable
     (sqrt(kp / armature) dt = 0.6) and leaves the whole-body dynamics (hub and limb masses) untouched."""
-    ground_friction: float = 0.8
-    """Sliding friction coefficient of the floor and obstacles against the limbs' shells (the paper's
-    carpet; not measured in the paper)."""
+    ground_friction: float = 0.3
+    """Sliding friction coefficient of the floor and obstacles against the limbs' hard plastic shells (the
+    paper's carpet; not measured in the paper). Low: the paper had to add friction tape to the tips for the
+    robot to propel itself (Sec. VI-B), so bare shell on carpet slips. At 0.8 (a shell gripping almost like
+    the tape) a limb rolled onto in its swing drags the robot backward (docs/simulation.md)."""
     tip_friction: float = 1.2
-    """Sliding friction coefficient of a taped limb tip on any surface (the paper adds friction tape to
-    the tips, Sec. VI-B). The tip geoms have contact priority, so this is the tip contacts' coefficient."""
+    """Sliding friction coefficient of the taped end cap of a limb on any surface (the paper adds friction
+    tape to the tips, Sec. VI-B). The pads (``robot_edge.sim.model.tip_pad``) have contact priority, so this
+    is the coefficient of every contact on the tape; the rest of the limb is shell."""
     hub_radius: float = 0.03
     """m. Radius of the sphere standing in for the 3D-printed tetrahedral joint (collision and inertia)."""
     imu_noise: float = 0.0
@@ -83,6 +93,9 @@ class SimConfig:
         if isinstance(self.links_per_limb, bool) or not isinstance(self.links_per_limb, int):
             raise ConfigError(f"sim.links_per_limb = {self.links_per_limb!r}: expected an integer")
         check_range("sim.links_per_limb", self.links_per_limb, 2, 32)
+        if isinstance(self.noslip_iterations, bool) or not isinstance(self.noslip_iterations, int):
+            raise ConfigError(f"sim.noslip_iterations = {self.noslip_iterations!r}: expected an integer")
+        check_range("sim.noslip_iterations", self.noslip_iterations, 0, 100)
         check_range("sim.regulator_tau", self.regulator_tau, 0.0, 5.0)
         check_range("sim.limb_stiffness", self.limb_stiffness, 0.0, 100.0, lo_open=True)
         check_range("sim.hinge_kp", self.hinge_kp, 0.0, 1e5, lo_open=True)

@@ -67,7 +67,7 @@ class Trial:
     mean_margin: float = math.nan
     """m. Mean of that margin."""
     lift_fraction: FloatArray = field(default_factory=lambda: np.zeros(LIMB_COUNT))
-    """Per limb, fraction of samples in which its tip link did not touch the world."""
+    """Per limb, fraction of samples in which its taped end cap (pad) did not touch the world."""
     final_upright: float = 1.0
     """World z component of Limb1's axis at the end (1 = upright as built)."""
 

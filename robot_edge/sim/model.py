@@ -18,6 +18,11 @@ servos (stiffness kp) with the servo damping kv as joint damping, which MuJoCo's
 implicitly (the same force as a position actuator's kv, integrated as stably as ``implicitfast`` does, and
 with the sparse Jacobian about a quarter cheaper per step); the simulation writes the servo targets (see
 :mod:`robot_edge.sim.simulation`).
+
+Contacts: every capsule is the limb's hard plastic shell (floor friction ``ground_friction``); the tip link also
+carries a sphere, the taped end cap (:func:`tip_pad`), with contact priority and ``tip_friction``. The tape
+covers the dome the robot stands on, not the side of the limb, so a limb curled up in its swing and rolled
+onto slides on plastic instead of gripping with the tape (docs/simulation.md, "What the physics says").
 """
 
 from __future__ import annotations
@@ -42,9 +47,34 @@ ROBOT_COLLISION: Final = 'contype="1" conaffinity="2"'
 
 SHELL_FRICTION: Final = 0.1
 """Friction coefficient given to the limbs' plastic shells and the hub. MuJoCo takes the larger of two
-geoms' coefficients, so a shell touching the floor or an obstacle gets the world's ``ground_friction``;
-the taped tips have priority 1, so a tip contact gets ``tip_friction`` whatever the surface (the paper's
-friction tape on carpet). Both are what the locomotion study varies."""
+geoms' coefficients, so a shell touching the floor or an obstacle gets the world's ``ground_friction``
+(hard plastic on carpet, 0.3); the taped end caps (:func:`tip_pad`) have priority 1, so a contact on the
+tape gets ``tip_friction`` whatever the surface (the paper's friction tape, Sec. VI-B). Both are what the
+locomotion study varies."""
+
+TIP_PAD_PROTRUSION: Final = 0.008
+"""m. How far the taped end cap stands proud of the limb's shell along the limb axis: the compliant end cap
+and extension cap of Fig. 2C (iv, v) beyond the module's effective length, with the friction tape on it."""
+TIP_PAD_HALF_ANGLE: Final = math.radians(80.0)
+"""rad. How far round the end cap, from the limb axis, the friction tape reaches. A straight limb of the standing
+robot touches the floor 70.5 degrees from its axis (the limbs point 19.5 degrees down), so the robot stands on
+the tape; a contact farther round (a limb curled up in its swing, the robot rolled onto it) is on the plastic."""
+
+
+def tip_pad(limb_radius: float) -> tuple[float, float]:
+    """``(radius, offset)`` (m) of the sphere that models a limb's taped end cap.
+
+    The pad is centred ``offset`` beyond the end of the limb's centre line and reaches
+    ``limb_radius + TIP_PAD_PROTRUSION`` along the axis. In a direction at angle ``b`` from the axis it stands
+    ``p - offset (1 - cos b)`` proud of the shell's hemispherical end (p the protrusion), which is zero at
+    ``b = TIP_PAD_HALF_ANGLE``: ``offset = p / (1 - cos b*)``. Inside that angle a floor contact is on the tape
+    (priority, ``tip_friction``); outside it, or on the side of the limb, it is on the hard plastic shell
+    (``ground_friction``), as on the robot (Sec. VI-B: tape on the tip "to generate sufficient propulsion").
+    With the defaults the pad is 1.5 mm proud where the standing robot touches (70.5 degrees).
+    """
+    offset = TIP_PAD_PROTRUSION / (1.0 - math.cos(TIP_PAD_HALF_ANGLE))
+    return limb_radius + TIP_PAD_PROTRUSION - offset, offset
+
 
 LIMB_COLOURS: Final = ("0.20 0.45 0.90 1", "0.90 0.25 0.20 1", "0.95 0.80 0.15 1", "0.25 0.70 0.30 1")
 """Tip colours of Limbs 1-4 (blue, red, yellow, green), so renders show which limb is where (Fig. 9)."""
@@ -98,7 +128,7 @@ def spawn_height(robot: RobotConfig, sim: SimConfig, floor_height: float) -> flo
     """m. Hub height at which the straight robot stands with its tips 2 mm above ``floor_height``."""
     tips = tip_positions(robot, np.zeros(LIMB_COUNT), np.zeros(LIMB_COUNT))
     lowest = min(float(tips[:, 2].min()), -sim.hub_radius)
-    return floor_height - lowest + robot.module.diameter / 2.0 + 0.002
+    return floor_height - lowest + robot.module.diameter / 2.0 + TIP_PAD_PROTRUSION + 0.002
 
 
 def _limb_xml(robot: RobotConfig, sim: SimConfig, cam: SimCameraConfig | None, limb: int) -> str:
@@ -124,13 +154,17 @@ def _limb_xml(robot: RobotConfig, sim: SimConfig, cam: SimCameraConfig | None, l
         limits = f'range="{-hinge_limit:.6f} {hinge_limit:.6f}"'
         lines.append(f'{ind}<joint name="limb{j}_j{k}x" class="hinge" axis="1 0 0" {limits}/>')
         lines.append(f'{ind}<joint name="limb{j}_j{k}y" class="hinge" axis="0 1 0" {limits}/>')
-        cls = "tip" if k == n - 1 else "limb"
         rgba = f' rgba="{LIMB_COLOURS[limb]}"' if k == n - 1 else ""
         lines.append(
-            f'{ind}<geom name="limb{j}_link{k}" class="{cls}" fromto="0 0 0 0 0 {seg:.9g}" '
+            f'{ind}<geom name="limb{j}_link{k}" class="limb" fromto="0 0 0 0 0 {seg:.9g}" '
             f'mass="{seg_mass:.9g}"{rgba}/>'
         )
         if k == n - 1:
+            pad_r, pad_z = tip_pad(robot.module.diameter / 2.0)
+            lines.append(
+                f'{ind}<geom name="limb{j}_pad" class="tip" type="sphere" size="{pad_r:.9g}" '
+                f'pos="0 0 {seg + pad_z:.9g}" mass="0"{rgba}/>'
+            )
             lines.append(f'{ind}<site name="limb{j}_tip" pos="0 0 {seg:.9g}" size="0.004"/>')
             if limb == 0 and cam is not None:
                 lines.extend(_camera_xml(cam, seg, ind))
@@ -184,7 +218,8 @@ def build_mjcf(robot: RobotConfig, sim: SimConfig, world: World, camera: SimCame
     freejoint = "" if fixed_base else '      <freejoint name="root"/>\n'
     return f"""<mujoco model="tetra">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{sim.timestep:.9g}" integrator="Euler" jacobian="sparse" gravity="0 0 -9.81"/>
+  <option timestep="{sim.timestep:.9g}" integrator="Euler" jacobian="sparse" gravity="0 0 -9.81"
+          noslip_iterations="{sim.noslip_iterations}"/>
   <statistic extent="1" center="0 0 0.1"/>
   <visual>
     <global offwidth="{max(cam.width, 640)}" offheight="{max(cam.height, 480)}"/>
@@ -248,7 +283,7 @@ class ModelLayout:
     limb_bodies: Any
     """int array (4,): body index of every limb's base (the stub fixed to the hub)."""
     tip_geoms: Any
-    """int array (4,): geom index of every limb's tip link."""
+    """int array (4,): geom index of every limb's taped end cap (the pad sphere of :func:`tip_pad`)."""
     robot_geoms: Any
     """int array: every geom of the robot (hub and limbs)."""
     hub_body: int
@@ -296,7 +331,7 @@ def layout(model: Any, links: int) -> ModelLayout:
         tip_sites=np.array([obj(mujoco.mjtObj.mjOBJ_SITE, f"limb{j}_tip") for j in range(1, LIMB_COUNT + 1)]),
         limb_bodies=np.array([obj(mujoco.mjtObj.mjOBJ_BODY, f"limb{j}") for j in range(1, LIMB_COUNT + 1)]),
         tip_geoms=np.array(
-            [obj(mujoco.mjtObj.mjOBJ_GEOM, f"limb{j}_link{links - 1}") for j in range(1, LIMB_COUNT + 1)]
+            [obj(mujoco.mjtObj.mjOBJ_GEOM, f"limb{j}_pad") for j in range(1, LIMB_COUNT + 1)]
         ),
         robot_geoms=np.array([g for g in range(model.ngeom) if int(model.geom_bodyid[g]) in robot_bodies]),
         hub_body=hub,

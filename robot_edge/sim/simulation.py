@@ -361,7 +361,7 @@ class Simulation(BackgroundLoop):
             return out
 
     def tip_contacts(self) -> NDArray[np.bool_]:
-        """(4,) bool: whether each limb's tip link touches the world now."""
+        """(4,) bool: whether each limb's taped end cap (its pad) touches the world now."""
         with self.lock:
             touching = np.zeros(LIMB_COUNT, dtype=bool)
             tips = {int(g): j for j, g in enumerate(self.layout.tip_geoms)}
