@@ -107,11 +107,16 @@ def test_remapped_gait_is_the_as_built_gait_while_no_pressure_clips(
 ) -> None:
     # The robot is symmetric, so in any pose the remapped gait must move it exactly as the as-built one, as
     # long as no PMA pressure is clipped (stick 0.068: phi <= 0.493 rad; clipping starts at 0.5 rad). At this
-    # small stick the simulated robot hardly advances but drifts and turns (docs/simulation.md): the whole
-    # planar motion is compared.
+    # small stick the simulated robot crawls slowly and drifts sideways (docs/simulation.md): the whole planar
+    # motion and the heading are compared, against an as-built crawl that really moves.
     remapped = _crawl(ONE_PER_TOP_LIMB[top - 1])
-    assert math.hypot(as_built_crawl[0], as_built_crawl[1]) > 5e-3 and abs(as_built_crawl[2]) > math.radians(1.0)
-    np.testing.assert_allclose(remapped[:2], as_built_crawl[:2], atol=2e-3)
+    travel = math.hypot(as_built_crawl[0], as_built_crawl[1])
+    assert travel > 20e-3, as_built_crawl
+    # Not to the micrometre: a hinge pair leaves a residual twist of about a^2 sin(2 theta) / 4 per joint
+    # (robot_edge.sim.model.hinge_angles), and a remap shifts every theta by its twist (+-120 degrees). With
+    # Coulomb contacts that second-order difference shows: 8 links per limb, 54 mm as built against 56 mm
+    # remapped in 12 s; 16 links, 102.7 against 103.1 mm. 5 % of the travel covers the 8-link model.
+    np.testing.assert_allclose(remapped[:2], as_built_crawl[:2], atol=max(2e-3, 0.05 * travel))
     assert abs(remapped[2] - as_built_crawl[2]) < math.radians(1.0)
 
 
