@@ -53,8 +53,9 @@ def test_forward_stick_crawls_forward_with_little_heading_change(period: float, 
 
 @pytest.mark.parametrize(("period", "friction", "stiffness"), [
     pytest.param(*SPREAD[0], marks=pytest.mark.xfail(strict=True, reason=(
-        "faster than the band: at a 1.5 s period the backward crawl runs 49.9-52.7 mm/s over friction and stiffness "
-        "(50.9 here), just above the 50 mm/s end of the band of pneumatic soft crawlers; docs/simulation.md"))),
+        "faster than the band: at a 1.5 s period the backward crawl runs 40.6-52.7 mm/s over friction and stiffness "
+        "(above 50 in 5 of 9; 50.9 here), just above the 50 mm/s end of the band of pneumatic soft crawlers; "
+        "docs/simulation.md"))),
     *SPREAD[1:],
 ])
 def test_backward_stick_crawls_backward(period: float, friction: float, stiffness: float) -> None:
