@@ -8,6 +8,7 @@ and the forward speed against the stick.
 
     MUJOCO_GL=egl .venv/bin/python bench/sim_locomotion.py            # the full spread (27 x 8 runs)
     MUJOCO_GL=egl .venv/bin/python bench/sim_locomotion.py --quick    # nominal point only
+    MUJOCO_GL=egl .venv/bin/python bench/sim_locomotion.py --quick --timestep 0.00025   # convergence in the step
 
 Results go into docs/benchmarks.md ("Simulated robot").
 """
@@ -45,9 +46,13 @@ COMMANDS = {
 }
 
 
+BASE = SimConfig()
+"""The simulation configuration every trial starts from (``--timestep`` and ``--links`` change it)."""
+
+
 def trial(period: float, friction: float, stiffness: float, command: GaitCommand, seconds: float) -> Trial:
     robot = RobotConfig(gait=GaitConfig(period=period))
-    base = SimConfig()
+    base = BASE
     sim_cfg = dataclasses.replace(
         base,
         ground_friction=base.ground_friction * friction,
@@ -61,10 +66,18 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="nominal configuration only")
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per run (default 20)")
+    parser.add_argument("--timestep", type=float, default=None, help="s; MuJoCo step (default: SimConfig's)")
+    parser.add_argument("--links", type=int, default=None, help="capsule links per limb (default: SimConfig's)")
     args = parser.parse_args(argv)
+    global BASE
+    if args.timestep is not None:
+        BASE = dataclasses.replace(BASE, timestep=args.timestep)
+    if args.links is not None:
+        BASE = dataclasses.replace(BASE, links_per_limb=args.links)
     grid = [(2.0, 1.0, 1.0)] if args.quick else list(itertools.product((1.5, 2.0, 3.0), (0.75, 1.0, 1.25),
                                                                           (0.75, 1.0, 1.25)))
-    print(f"# {len(grid)} configurations x {len(COMMANDS)} commands, {args.seconds:g} s each")
+    print(f"# {len(grid)} configurations x {len(COMMANDS)} commands, {args.seconds:g} s each, "
+          f"time step {BASE.timestep * 1000:g} ms, {BASE.links_per_limb} links per limb")
     print("| period s | friction x | stiffness x | command | forward mm | lateral mm | heading deg | v mm/s "
           "| max tilt deg |")
     print("|---|---|---|---|---|---|---|---|---|")
