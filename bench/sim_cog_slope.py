@@ -5,7 +5,9 @@ and that bending Limb1 forward prevents it. On flat carpet nothing tips (docs/si
 tilts gravity instead of the floor (exactly equivalent for a plane: the robot crawls up a slope of the given
 angle, or across one) and runs the forward stick for 20 simulated seconds at the given period with the shift
 off and on. It prints the distance crawled along the robot's heading, the tipping events and the largest
-tilt from the floor's normal (the tipping criterion of robot_edge/sim/locomotion.py).
+tilt from the floor's normal (the tipping criterion of robot_edge/sim/locomotion.py), and the smallest static
+stability margin along gravity (CoM over the pads touching the floor, both projected on the plane normal to
+gravity, while three pads touch).
 
     MUJOCO_GL=egl .venv/bin/python bench/sim_cog_slope.py                       # uphill and across, 0-25 deg
     MUJOCO_GL=egl .venv/bin/python bench/sim_cog_slope.py --angles 0,10,20 --period 1.0
@@ -21,8 +23,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import numpy as np
+
 from common.config import GaitConfig, RobotConfig
-from common.gait import GaitCommand
+from common.gait import GaitCommand, GaitCore
+from common.kinematics.mass import stability_margin, support_polygon
 from robot_edge.sim.locomotion import run_gait
 from robot_edge.sim.simulation import Simulation
 
@@ -31,13 +36,36 @@ def trial(angle_deg: float, across: bool, period: float, policy: str, seconds: f
     robot = RobotConfig(gait=GaitConfig(period=period))
     sim = Simulation(robot, threaded=False)
     a = math.radians(angle_deg)
-    g = 9.81
     # The robot heads +X: uphill means gravity pulls towards -X; across, towards -Y (its right side down).
-    sim.model.opt.gravity[:] = (0.0, -g * math.sin(a), -g * math.cos(a)) if across else (
-        -g * math.sin(a), 0.0, -g * math.cos(a))
+    down = np.array((0.0, -math.sin(a), -math.cos(a)) if across else (-math.sin(a), 0.0, -math.cos(a)))
+    sim.model.opt.gravity[:] = 9.81 * down
     t = run_gait(sim, GaitCommand(sigma_y=0.12, cog_shift=policy), seconds)
-    return (f"{t.forward * 1000:+7.0f} mm, {t.lateral * 1000:+6.0f} mm lateral, {t.tipping_events} tips, "
-            f"tilt max {math.degrees(t.max_tilt):4.1f} deg")
+    # The static margin that matters on a slope is along gravity: CoM and pads projected on the plane normal
+    # to it. run_gait's own margin projects vertically in the world, so it is computed again here, on a second
+    # run sampled the same way (every 0.1 s while three pads touch).
+    sim = Simulation(robot, threaded=False)
+    sim.model.opt.gravity[:] = 9.81 * down
+    e1 = np.cross(down, (0.0, 1.0, 0.0) if not across else (1.0, 0.0, 0.0))
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(down, e1)
+    core = GaitCore(robot)
+    state = core.initial_state()
+    command = GaitCommand(sigma_y=0.12, cog_shift=policy)
+    sim.set_pressures(sim.rest_pressures)
+    sim.run_for(0.5)
+    margins = []
+    for tick in range(round(seconds * 50)):
+        state, out = core.step(state, command, 0.02)
+        sim.set_pressures(out.pressures)
+        sim.step(round(0.02 / sim.config.timestep))
+        contacts = sim.tip_contacts()
+        if tick % 5 == 0 and int(contacts.sum()) >= 3:
+            tips, com = sim.tip_positions()[contacts], sim.centre_of_mass()
+            polygon = support_polygon(np.stack([tips @ e1, tips @ e2], axis=1))
+            margins.append(float(stability_margin(np.array([com @ e1, com @ e2]), polygon)))
+    margin = f"{min(margins) * 1000:.1f}" if margins else "-"
+    return (f"{t.forward * 1000:+6.0f} mm, {t.lateral * 1000:+6.0f} mm lateral, {t.tipping_events} tips, "
+            f"tilt max {math.degrees(t.max_tilt):4.1f} deg, margin min {margin} mm")
 
 
 def main() -> int:
