@@ -176,12 +176,15 @@ def test_block_matching_on_the_real_rectified_pairs_agrees_with_the_corners():
     calibration = calibrate_folder(DATA, (9, 6), 0.025).calibration.scaled(320, 240)
     rectifier = Rectifier(calibration)
     # these pairs are close-ups with disparities up to about 100 px at 320 px: search 112
-    matcher = DisparityMatcher(VisionConfig(num_disparities=112))
+    matcher = DisparityMatcher(VisionConfig(num_disparities=112))  # two bands, the default
+    one_call = DisparityMatcher(VisionConfig(num_disparities=112, match_bands=1))
     errors, valid = [], []
     for i in range(1, 10):
-        left, right = (cv2.resize(cv2.imread(str(DATA / f"{side}0{i}.jpg"), cv2.IMREAD_GRAYSCALE), (320, 240),
-                                  interpolation=cv2.INTER_AREA) for side in ("left", "right"))  # fmt: skip
-        left, right = rectifier.rectify(left, right)
+        raw = [cv2.resize(cv2.imread(str(DATA / f"{side}0{i}.jpg"), cv2.IMREAD_GRAYSCALE), (320, 240),
+                          interpolation=cv2.INTER_AREA) for side in ("left", "right")]  # fmt: skip
+        left, right = rectifier.rectify(*raw)
+        # the banded matcher, rectifying band by band from the raw images, gives one call's map exactly
+        assert np.array_equal(matcher.compute_rectified(rectifier, *raw), one_call.compute(left, right))
         cl, cr = find_corners(left, (9, 6)), find_corners(right, (9, 6))
         assert cl is not None and cr is not None
         truth = cl[:, 0, 0] - cr[:, 0, 0]
@@ -191,6 +194,7 @@ def test_block_matching_on_the_real_rectified_pairs_agrees_with_the_corners():
         ok = at >= 0
         valid.append(ok)
         errors.append(np.abs(at[ok] / 16.0 - truth[ok]))
+    matcher.close()
     err = np.concatenate(errors)
     assert np.concatenate(valid).mean() > 0.6
     assert (err <= 1.0).mean() > 0.85 and np.median(err) < 0.35
