@@ -634,14 +634,17 @@ class Recorder:
         next_deadline = self._next_tick
         if next_deadline is None:
             return
-        try:
-            deadline = next_deadline()
-        except Exception:  # a pacer being torn down: just write
-            return
-        if deadline is None:
-            return
-        until = deadline - time.monotonic()
-        if 0.0 < until < _STEP_ASIDE:
+        # Asked again after each sleep: a sleep that overshoots (a busy machine) may end just before the next tick.
+        for _ in range(3):
+            try:
+                deadline = next_deadline()
+            except Exception:  # a pacer being torn down: just write
+                return
+            if deadline is None:
+                return
+            until = deadline - time.monotonic()
+            if not 0.0 < until < _STEP_ASIDE:
+                return
             time.sleep(until + _AFTER_TICK)
 
     def _undeclare(self) -> None:
