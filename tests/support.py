@@ -1,9 +1,11 @@
-"""Helpers shared by the loopback tests: free ports and Zenoh peers that stay on 127.0.0.1."""
+"""Helpers shared by the tests: free ports, Zenoh peers that stay on 127.0.0.1, polling waits."""
 
 from __future__ import annotations
 
 import json
 import socket
+import time
+from collections.abc import Callable
 from typing import Any
 
 
@@ -27,3 +29,23 @@ def loopback_peer_config(*, listen: int | None = None, connect: int | None = Non
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
     return conf
+
+
+def wait_for(condition: Callable[[], object], timeout: float = 20.0, *, interval: float = 0.01) -> bool:
+    """Poll ``condition()`` every ``interval`` s until it is truthy; whether it became so within ``timeout`` s.
+
+    The timeout only bounds a failing test on a loaded machine: it is never a measurement.
+    """
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(interval)
+    return bool(condition())
+
+
+def wait_until(condition: Callable[[], object], what: str = "condition", timeout: float = 20.0, *,
+               interval: float = 0.01) -> None:
+    """:func:`wait_for`, failing the test with ``what`` when the condition never came true."""
+    if not wait_for(condition, timeout, interval=interval):
+        raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")

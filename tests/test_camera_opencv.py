@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import time
 
 import numpy as np
@@ -10,6 +11,7 @@ import pytest
 from robot_edge.camera.base import STATUS_KEYS, CameraError
 from robot_edge.camera.opencv_camera import OpenCVCamera
 from tests.fakes.fake_capture import CAP_PROP_FOURCC, FakeCaptureFactory, FakeDevice
+from tests.support import wait_for
 
 
 def frame_number(image: np.ndarray) -> int:
@@ -17,13 +19,7 @@ def frame_number(image: np.ndarray) -> int:
     return int(image[0, 0, 0]) + 256 * int(image[0, 1, 0])
 
 
-def wait_for(predicate, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return False
+wait_for = functools.partial(wait_for, timeout=10.0)
 
 
 def make(device: FakeDevice | None = None, **kwargs) -> tuple[OpenCVCamera, FakeDevice, FakeCaptureFactory]:

@@ -5,6 +5,7 @@ Also holds the helpers the app's Pilot tests share: a free port, an edge config,
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Iterator
 
@@ -22,7 +23,7 @@ from console.input.keyboard import KeyboardStick
 from console.link import LinkStatus, ZenohLink, zenoh_config
 from robot_edge.config import EdgeConfig
 from robot_edge.service import EdgeService
-from tests.support import free_port, loopback_peer_config
+from tests.support import free_port, loopback_peer_config, wait_until
 
 ROBOT = "tconsole"
 
@@ -42,14 +43,7 @@ def link_settings(port: int) -> ZenohConfig:
     return ZenohConfig(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), link_lease=1.0)
 
 
-def wait_until(predicate: Callable[[], object], timeout: float = 10.0, what: str = "condition") -> None:
-    """Poll until ``predicate()`` is truthy; the timeout only bounds a failing test, it is not a measurement."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
+wait_until = functools.partial(wait_until, timeout=10.0)
 
 
 def state_of(link: ZenohLink) -> RobotState | None:

@@ -7,6 +7,7 @@ timeout, and timing rules (watchdog + one tick) are checked on the edge's own ti
 
 from __future__ import annotations
 
+import functools
 import json
 import random
 import threading
@@ -36,7 +37,7 @@ from robot_edge.config import EdgeConfig
 from robot_edge.control_loop import Inbox, TickReport
 from robot_edge.safety import RejectCounters, SequenceGate
 from robot_edge.service import EdgeService
-from tests.support import free_port
+from tests.support import free_port, wait_until
 
 ROBOT = "loop1"
 REST = np.array(rest_pressures(RobotConfig()))
@@ -45,13 +46,7 @@ WAIT = 30.0  # s; generous, for a loaded 2-core machine
 
 
 
-def wait_for(condition: Callable[[], bool], timeout: float = WAIT, what: str = "condition") -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return
-        time.sleep(0.005)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+wait_until = functools.partial(wait_until, timeout=WAIT)
 
 
 @dataclass
@@ -181,7 +176,7 @@ class Console:
                 return True
             return False
 
-        wait_for(check, what=what)
+        wait_until(check, what=what)
         return found[0]
 
 
@@ -238,7 +233,7 @@ def test_stick_forward_pressures_follow_the_gait(make_edge: Any) -> None:
     state = c.wait_state(lambda s: s.gait.mode == "forward" and s.gait.rho3 > 0.08, "forward, radius ramped up")
     assert state.safety.state == "running" and state.intent is not None and state.intent.console_id == "op1"
     start = edge.mark()
-    wait_for(lambda: edge.mark() > start + 100, what="100 more ticks")
+    wait_until(lambda: edge.mark() > start + 100, what="100 more ticks")
     ticks = edge.log()[start:]
     driving = [t for t in ticks if not t.tripped]
     assert len(driving) > 50
@@ -365,7 +360,7 @@ def test_fuzzed_payloads_over_the_wire_are_counted_and_harmless(make_edge: Any) 
         now = inbox.counters.snapshot()
         return all(now[k] - base_counts[k] == v for k, v in expected.items() if k != "not_holder")
 
-    wait_for(accounted, what="every fuzz payload rejected for the same reason as in the replay")
+    wait_until(accounted, what="every fuzz payload rejected for the same reason as in the replay")
     state = op.wait_state(lambda s: s.seq > before.seq + 5, "states keep coming")
     assert state.safety.lease_holder == "op1" and state.safety.state == "running"  # op1 still drives
     for reason in ("undecodable", "size", "field", "type", "range"):

@@ -32,7 +32,8 @@ from robot_edge.recording import (
     RecordingSummary,
     read_recording,
 )
-from tests.test_recording import free_port, loopback_config, map_payload, sim_pose_payload, wait_for
+from tests.support import wait_for
+from tests.test_recording import free_port, loopback_config, map_payload, sim_pose_payload
 
 
 class _SpyPublisher:

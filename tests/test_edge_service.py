@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import os
 import signal
@@ -20,7 +21,7 @@ import zenoh
 from common import keys
 from common.protocol import Intent, encode_intent
 from robot_edge.service import main
-from tests.support import free_port
+from tests.support import free_port, wait_until
 
 ROOT = Path(__file__).resolve().parents[1]
 REST = [0.5] * 12
@@ -53,13 +54,7 @@ def rows(path: Path) -> list[list[float]]:
     return [r for r in out if len(r) == 12]
 
 
-def wait_for(condition: object, timeout: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():  # type: ignore[operator]
-            return
-        time.sleep(0.02)
-    raise AssertionError("timed out")
+wait_until = functools.partial(wait_until, timeout=60.0)
 
 
 def test_check_validates_and_reports(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -93,7 +88,7 @@ def test_signal_while_driving_writes_rest_and_exits_cleanly(tmp_path: Path, sign
     csv_path = tmp_path / "commands.csv"
     robot_gone = threading.Event()
     try:
-        wait_for(lambda: len(rows(csv_path)) > 0 or proc.poll() is not None)
+        wait_until(lambda: len(rows(csv_path)) > 0 or proc.poll() is not None)
         assert proc.poll() is None, proc.stdout.read() if proc.stdout else ""
         assert rows(csv_path)[0] == REST  # start-up: rest first
         conf = zenoh.Config()
@@ -117,7 +112,7 @@ def test_signal_while_driving_writes_rest_and_exits_cleanly(tmp_path: Path, sign
                 written = rows(csv_path)
                 return bool(written) and max(written[-1]) > 1.0  # the limbs are really pressurised
 
-            wait_for(driving)
+            wait_until(driving)
             proc.send_signal(signum)
             # Keep driving while it shuts down: the edge must still end at rest.
             deadline = time.monotonic() + 30
@@ -125,7 +120,7 @@ def test_signal_while_driving_writes_rest_and_exits_cleanly(tmp_path: Path, sign
                 driving()
                 time.sleep(0.02)
             assert proc.wait(timeout=30) == 0
-            wait_for(robot_gone.is_set, timeout=30)  # its Zenoh session was closed (token gone)
+            wait_until(robot_gone.is_set, timeout=30)  # its Zenoh session was closed (token gone)
             token.undeclare()
     finally:
         if proc.poll() is None:

@@ -12,6 +12,7 @@ with a generous timeout.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 import math
@@ -36,7 +37,7 @@ from robot_edge.control_loop import ControlLoop, Inbox
 from robot_edge.regulators.base import FloatArray, RegulatorDriver
 from robot_edge.safety import RejectCounters, SequenceGate
 from robot_edge.service import EdgeService
-from tests.support import free_port
+from tests.support import free_port, wait_until
 
 pytest.importorskip("mujoco")  # the simulated robot needs MuJoCo (an install without it falls back to "lag")
 
@@ -49,13 +50,7 @@ TOP3 = next(o.index for o in ORIENTATIONS if o.top_limb == 3)
 
 
 
-def wait_for(condition: Callable[[], bool], what: str, timeout: float = WAIT) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return
-        time.sleep(0.01)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+wait_until = functools.partial(wait_until, timeout=WAIT)
 
 
 def quat_to_matrix(q: list[float]) -> np.ndarray:
@@ -386,7 +381,7 @@ def _check_pose_message(pose: dict[str, Any]) -> None:
 def test_sim_pose_messages_decode_and_move_when_driven(sim_edge: Any) -> None:
     service, console = sim_edge(pose_rate=25.0)
     assert service.ground_truth is not None and service.ground_truth.rate == 25.0
-    wait_for(lambda: len(console.pose_list()) >= 5, "ground-truth poses")
+    wait_until(lambda: len(console.pose_list()) >= 5, "ground-truth poses")
     first = console.pose_list()[-1]
     _check_pose_message(first)
     assert first["top_limb"] == 1  # standing as built
@@ -397,7 +392,7 @@ def test_sim_pose_messages_decode_and_move_when_driven(sim_edge: Any) -> None:
         last = console.pose_list()[-1]
         return float(np.linalg.norm(np.array(last["position"][:2]) - start)) > 0.01
 
-    wait_for(moved, "the robot to crawl 10 mm (seen in sim/pose)")
+    wait_until(moved, "the robot to crawl 10 mm (seen in sim/pose)")
     poses = console.pose_list()
     for pose in poses[-20:]:
         _check_pose_message(pose)
@@ -409,11 +404,11 @@ def test_sim_pose_messages_decode_and_move_when_driven(sim_edge: Any) -> None:
     # Stopped and at rest, the last message is where the simulation says the robot is.
     console.drive()
     sim: Any = service.shared["simulation"]
-    wait_for(lambda: (s := console.latest_state()) is not None and s.gait.mode == "rest" and s.gait.rho3 == 0.0
+    wait_until(lambda: (s := console.latest_state()) is not None and s.gait.mode == "rest" and s.gait.rho3 == 0.0
              and s.gait.rho4 == 0.0, "the gait at rest")
     sent = service.transport.sim_pose_sent if service.transport is not None else 0
-    wait_for(lambda: service.transport is not None and service.transport.sim_pose_sent > sent + 25, "more poses")
-    wait_for(lambda: np.allclose(console.pose_list()[-1]["position"], sim.pose().position, atol=1e-3),
+    wait_until(lambda: service.transport is not None and service.transport.sim_pose_sent > sent + 25, "more poses")
+    wait_until(lambda: np.allclose(console.pose_list()[-1]["position"], sim.pose().position, atol=1e-3),
              "the pose message to match the simulation at rest")
 
 
@@ -421,16 +416,16 @@ def test_sim_pose_messages_decode_and_move_when_driven(sim_edge: Any) -> None:
 @pytest.mark.sim
 def test_topple_reaches_the_state_once_settled_and_is_only_suggested(sim_edge: Any) -> None:
     service, console = sim_edge()
-    wait_for(lambda: (s := console.latest_state()) is not None and s.pose.top_limb == 1, "upright, settled")
+    wait_until(lambda: (s := console.latest_state()) is not None and s.pose.top_limb == 1, "upright, settled")
     sim: Any = service.shared["simulation"]
     sim.place(0.0, 0.0, 0.0, rotation=ORIENTATIONS[TOP3].rotation.T)  # put down on another face: limb 3 up
-    wait_for(lambda: (s := console.latest_state()) is not None and s.pose.top_limb == 3, "top limb 3 in the state")
+    wait_until(lambda: (s := console.latest_state()) is not None and s.pose.top_limb == 3, "top limb 3 in the state")
     state = console.latest_state()
     assert state is not None and state.pose.suggested_orientation is not None
     assert ORIENTATIONS[state.pose.suggested_orientation].top_limb == 3
     assert service.topple is not None and service.topple.settled and service.topple.needs_remap
     assert state.gait.orientation == 0 and service.loop is not None and service.loop.auto_remaps == 0
-    wait_for(lambda: console.pose_list() and console.pose_list()[-1]["top_limb"] == 3, "top limb 3 in sim/pose")
+    wait_until(lambda: console.pose_list() and console.pose_list()[-1]["top_limb"] == 3, "top limb 3 in sim/pose")
 
 
 @pytest.mark.slow
@@ -438,11 +433,11 @@ def test_topple_reaches_the_state_once_settled_and_is_only_suggested(sim_edge: A
 def test_auto_remap_applies_the_suggestion_once_and_the_operator_still_wins(sim_edge: Any) -> None:
     service, console = sim_edge(auto_remap=True)
     console.drive(orientation=0)  # holds the lease, stick centred, repeating orientation 0 throughout
-    wait_for(lambda: (s := console.latest_state()) is not None and s.safety.lease_holder == "op1"
+    wait_until(lambda: (s := console.latest_state()) is not None and s.safety.lease_holder == "op1"
              and s.pose.top_limb == 1, "control and an upright, settled robot")
     sim: Any = service.shared["simulation"]
     sim.place(0.0, 0.0, 0.0, rotation=ORIENTATIONS[TOP3].rotation.T)
-    wait_for(lambda: (s := console.latest_state()) is not None and ORIENTATIONS[s.gait.orientation].top_limb == 3,
+    wait_until(lambda: (s := console.latest_state()) is not None and ORIENTATIONS[s.gait.orientation].top_limb == 3,
              "the edge to remap by itself")
     state = console.latest_state()
     assert state is not None
@@ -451,16 +446,17 @@ def test_auto_remap_applies_the_suggestion_once_and_the_operator_still_wins(sim_
     assert state.safety.notice is not None and "auto remap" in state.safety.notice
     # Once more states have gone by, still one remap, still in force despite the console's orientation 0.
     seen = console.state_count()
-    wait_for(lambda: console.state_count() > seen + 40, "40 more states")
+    wait_until(lambda: console.state_count() > seen + 40, "40 more states")
     state = console.latest_state()
     assert state is not None and state.gait.orientation == remapped and service.loop.auto_remaps == 1
     assert state.pose.top_limb == 3 and state.pose.suggested_orientation == remapped
     # The operator remaps (another front limb): the operator's choice wins and the edge does not fight it.
     other = next(o.index for o in ORIENTATIONS if o.top_limb == 3 and o.index != remapped)
     console.drive(orientation=other)
-    wait_for(lambda: (s := console.latest_state()) is not None and s.gait.orientation == other, "the operator's remap")
+    wait_until(lambda: (s := console.latest_state()) is not None and s.gait.orientation == other,
+               "the operator's remap")
     seen = console.state_count()
-    wait_for(lambda: console.state_count() > seen + 40, "40 more states")
+    wait_until(lambda: console.state_count() > seen + 40, "40 more states")
     state = console.latest_state()
     assert state is not None and state.gait.orientation == other and service.loop.auto_remaps == 1
 

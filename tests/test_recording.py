@@ -37,7 +37,7 @@ from robot_edge.recording import (
     read_recording,
     restore_payload,
 )
-from tests.support import free_port
+from tests.support import free_port, wait_for
 
 ROBOT = "rec1"
 
@@ -59,16 +59,6 @@ def loopback_config(*, listen: str | None = None, connect: str | None = None) ->
     if connect:
         config.insert_json5("connect/endpoints", json.dumps([connect]))
     return config
-
-
-def wait_for(condition: Any, timeout: float = 20.0) -> bool:
-    """Poll ``condition`` until true or ``timeout`` s (generous: the machine is shared)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.005)
-    return bool(condition())
 
 
 def sim_pose_payload(t: float, x: float, y: float, yaw: float, top_limb: int) -> bytes:

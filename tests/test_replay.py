@@ -13,7 +13,8 @@ import pytest
 from common import keys, protocol
 from robot_edge.recording import Recorder
 from robot_edge.replay import Replayer, ReplayError, main
-from tests.test_recording import ROBOT, free_port, loopback_config, session_messages, wait_for
+from tests.support import wait_for
+from tests.test_recording import ROBOT, free_port, loopback_config, session_messages
 
 T0_NS = 1_797_000_000_000_000_000
 

@@ -6,6 +6,7 @@ paths redirected to a temporary folder, and checks who can connect and what gets
 
 from __future__ import annotations
 
+import functools
 import json
 import shutil
 import subprocess
@@ -19,7 +20,7 @@ from typing import Any
 import pytest
 import zenoh
 
-from tests.support import free_port
+from tests.support import free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 DEPLOY = ROOT / "deploy" / "zenoh"
@@ -75,13 +76,7 @@ class Inbox:
             return sum(1 for item in self.items if item.startswith(prefix))
 
 
-def wait_for(condition: Any, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.02)
-    return bool(condition())
+wait_for = functools.partial(wait_for, timeout=10.0)
 
 
 def assert_commands_filtered(robot: Any, operator: Any, viewer: Any) -> None:

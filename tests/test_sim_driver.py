@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -20,20 +19,11 @@ from robot_edge.sim.driver import SimRegulatorDriver
 from robot_edge.sim.simulation import SHARED_KEY, Simulation
 from robot_edge.sim.topple import ToppleMonitor
 from robot_edge.vision.calibration import StereoCalibration
+from tests.support import wait_for
 
 pytestmark = pytest.mark.sim
 
 ROBOT = RobotConfig()
-
-
-def _wait_for(predicate, timeout: float = 20.0) -> bool:  # type: ignore[no-untyped-def]
-    """Poll ``predicate`` until true or ``timeout`` s (a liveness wait, not a speed requirement)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return False
 
 
 def test_factory_builds_the_sim_driver_and_write_returns_the_clamped_command() -> None:
@@ -49,7 +39,7 @@ def test_factory_builds_the_sim_driver_and_write_returns_the_clamped_command() -
         np.testing.assert_array_equal(out, expected)
         np.testing.assert_array_equal(sim.commanded_pressures, expected)
         # The real-time thread advances the physics and the lagged pressures follow the command.
-        assert _wait_for(lambda: sim.time > 0.5)
+        assert wait_for(lambda: sim.time > 0.5)
         assert abs(sim.pressures[2] - 3.0) < 0.1
         assert driver.status()["world"] == "carpet"
         # The edge reads the IMU orientation through shared["orientation"].
@@ -233,7 +223,7 @@ def test_ground_truth_pose_message_and_publisher() -> None:
     publisher = GroundTruthPublisher(sim, put, rate=200.0)
     publisher.start()
     try:
-        assert _wait_for(lambda: len(received) >= 3)
+        assert wait_for(lambda: len(received) >= 3)
     finally:
         publisher.stop()
     assert publisher.errors == 1 and publisher.sent >= 3
