@@ -104,6 +104,9 @@ _SLICE: Final = 0.0002
 each, so a 50 ms batch yields a few times; sleeping after every message cost more CPU in wake-ups than the
 writing itself)."""
 
+_QUERIES: Final = (("tetra.info", keys.info_query), ("tetra.config", keys.config_query))
+"""The robot's queryables whose replies a recording keeps: metadata record name, key of a robot id."""
+
 # Message kinds: how a channel's JSON turns back into wire bytes.
 KIND_INTENT: Final = "intent"
 KIND_STATE: Final = "state"
@@ -716,7 +719,7 @@ class Recorder:
         try:
             key, alive = str(sample.key_expr), sample.kind != self._delete_kind
             self.offer_liveliness(key, alive)
-            if alive and key == keys.robot_liveliness(self.robot_id) and len(self._queries_answered) < 2:
+            if alive and key == keys.robot_liveliness(self.robot_id) and len(self._queries_answered) < len(_QUERIES):
                 # The robot (re)appeared after the recorder started, or its queryables were not reachable
                 # yet when we first asked: ask again for whatever is still missing.
                 self._queries_pending = True
@@ -734,11 +737,7 @@ class Recorder:
                 self._queries_pending = False
                 self._record_queries()
             if self._replies_pending:
-                with self._lock:
-                    replies, self._replies_pending = self._replies_pending, []
-                for name, key, payload in replies:
-                    self._queries_answered.add(name)
-                    self._metadata_record(name, _reply_metadata(key, payload))
+                self._write_pending_replies()
             # Poll rather than be woken per message: the producer (a Zenoh callback) then only appends,
             # and the writer handles what arrived in a batch, 20 wake-ups a second whatever the rate. The
             # poll is dithered (+-25 %) so that its batches never lock in phase with a periodic control loop
@@ -774,20 +773,30 @@ class Recorder:
         Asked when the recorder starts, and again whenever the robot's liveliness token appears while a
         reply is still missing (a recorder started before the robot, or before its queryables reached us).
         """
-        for name, selector in (("tetra.info", keys.info_query(self.robot_id)),
-                               ("tetra.config", keys.config_query(self.robot_id))):
+        for name, key_of in _QUERIES:
             if name in self._queries_answered:
                 continue
+            selector = key_of(self.robot_id)
             try:
                 for reply in self._session.get(selector, timeout=1.0):
                     ok = getattr(reply, "ok", None)
                     if ok is None:
                         continue
-                    self._metadata_record(name, _reply_metadata(str(ok.key_expr), ok.payload.to_bytes()))
-                    self._queries_answered.add(name)
+                    self._record_reply(name, str(ok.key_expr), ok.payload.to_bytes())
                     break
             except Exception as exc:  # no edge yet, or a closed session: the recording goes on
                 log.debug("query %s failed: %s", selector, exc)
+
+    def _write_pending_replies(self) -> None:
+        """Write the replies handed over by :meth:`add_query_reply`."""
+        with self._lock:
+            replies, self._replies_pending = self._replies_pending, []
+        for name, key, payload in replies:
+            self._record_reply(name, key, payload)
+
+    def _record_reply(self, name: str, key: str, payload: bytes) -> None:
+        self._queries_answered.add(name)
+        self._metadata_record(name, _reply_metadata(key, payload))
 
     def _metadata_record(self, name: str, data: dict[str, str]) -> None:
         if self._error is not None:
@@ -870,10 +879,7 @@ class Recorder:
             self.counters.lost += len(self._queue)
             self._queue.clear()
             self._queued_bytes = 0
-        with self._lock:
-            replies, self._replies_pending = self._replies_pending, []
-        for name, key, payload in replies:  # handed over just before close(): still part of the run
-            self._metadata_record(name, _reply_metadata(key, payload))
+        self._write_pending_replies()  # handed over just before close(): still part of the run
         if self._error is None:
             try:
                 self._writer.add_metadata("tetra.recording.end", {
