@@ -29,19 +29,25 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_vision import scenes
 
-from robot_edge.camera.base import Frame
+from robot_edge.camera.base import Camera, Frame
 from robot_edge.vision import pipeline
 from robot_edge.vision.calibration import StereoCalibration
 from robot_edge.vision.pipeline import VisionWorker
 
 
-class _NoCamera:
+class _NoCamera(Camera):
     """The worker's camera is never read here: frames are handed to process() directly."""
 
     driver = "none"
 
-    def status(self) -> dict[str, object]:
-        return {}
+    def _connect(self) -> None:
+        pass
+
+    def _read(self, timeout: float) -> Frame | None:
+        return None
+
+    def _close(self) -> None:
+        pass
 
 
 def main() -> int:
@@ -61,7 +67,7 @@ def main() -> int:
         d1[0, 0] = 1e-12
         cal_path = Path(folder) / "calibration.yaml"
         dataclasses.replace(ideal, D1=d1, source="bench").save(cal_path)
-        workers = {b: VisionWorker(_NoCamera(), {"calibration": str(cal_path), "match_bands": b},  # type: ignore[arg-type]
+        workers = {b: VisionWorker(_NoCamera(), {"calibration": str(cal_path), "match_bands": b},
                                    lambda m: None) for b in (1, args.bands)}
         images = scenes(60)
         wall: dict[int, list[float]] = {b: [] for b in workers}

@@ -344,11 +344,8 @@ class VisionWorker:
 
     def _camera_calibration(self) -> StereoCalibration | None:
         """The camera driver's own calibration (:meth:`Camera.calibration`), or None; never raises."""
-        own = getattr(self.camera, "calibration", None)
-        if not callable(own):
-            return None
         try:
-            calibration = own()
+            calibration = self.camera.calibration()
         except Exception as exc:  # a driver bug must not stop the vision: fall back to the nominal camera
             self._error(f"camera calibration: {type(exc).__name__}: {exc}")
             return None
