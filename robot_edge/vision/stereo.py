@@ -64,11 +64,14 @@ class Rectifier:
                 for k, d, r, p in ((c.K1, c.D1, c.R1, c.P1), (c.K2, c.D2, c.R2, c.P2))
             )
 
-    def rectify(self, left: Image, right: Image) -> tuple[Image, Image]:
-        """Rectified (left, right); both must be of the calibration's size (ValueError otherwise)."""
+    def _check_size(self, left: Image, right: Image) -> None:
         expected = (self.calibration.image_height, self.calibration.image_width)
         if left.shape[:2] != expected or right.shape[:2] != expected:
             raise ValueError(f"eye images {left.shape[:2]} / {right.shape[:2]} do not match the calibration {expected}")
+
+    def rectify(self, left: Image, right: Image) -> tuple[Image, Image]:
+        """Rectified (left, right); both must be of the calibration's size (ValueError otherwise)."""
+        self._check_size(left, right)
         if self.identity:
             return left, right
         (m1l, m2l), (m1r, m2r) = self._maps
@@ -80,9 +83,7 @@ class Rectifier:
     def rectify_rows(self, left: Image, right: Image, first: int, end: int) -> tuple[Image, Image]:
         """Rows ``first:end`` of the rectified pair, from the whole raw eye images (remap is per output pixel,
         so these are exactly the same rows of :meth:`rectify`'s result)."""
-        expected = (self.calibration.image_height, self.calibration.image_width)
-        if left.shape[:2] != expected or right.shape[:2] != expected:
-            raise ValueError(f"eye images {left.shape[:2]} / {right.shape[:2]} do not match the calibration {expected}")
+        self._check_size(left, right)
         if self.identity:
             return np.ascontiguousarray(left[first:end]), np.ascontiguousarray(right[first:end])
         (m1l, m2l), (m1r, m2r) = self._maps
