@@ -36,6 +36,14 @@ def check_range(key: str, value: float, lo: float, hi: float, *, lo_open: bool =
         raise ConfigError(f"{key} = {value!r}: allowed range is {bracket}{lo}, {hi}]")
 
 
+def check_int(key: str, value: object, lo: int, hi: int) -> None:
+    """Raise :class:`ConfigError` unless ``value`` is an integer (not a bool) with ``lo <= value <= hi``."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{key} = {value!r}: expected an integer")
+    if not lo <= value <= hi:
+        raise ConfigError(f"{key} = {value!r}: allowed range is [{lo}, {hi}]")
+
+
 @dataclass(frozen=True)
 class ModuleConfig:
     """One soft module (limb): backbone and three PMAs (Sec. II, III-A)."""

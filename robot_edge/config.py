@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from common import keys
-from common.config import ConfigError, RobotConfig, check_range
+from common.config import ConfigError, RobotConfig, check_int, check_range
 
 ROBOT_TABLES = ("module", "pressure", "body", "gait", "joystick")
 """Top-level tables that belong to common.config.RobotConfig when there is no [robot] wrapper."""
@@ -87,13 +87,13 @@ class EdgeSettings:
         check_range("edge.slew_rate", self.slew_rate, 0.0, 1e4, lo_open=True)
         check_range("edge.estop_slew_rate", self.estop_slew_rate, 0.0, 1e4)
         check_range("edge.stop_timeout", self.stop_timeout, 0.0, 60.0)
-        _check_int("edge.stats_window", self.stats_window, 10, 1_000_000)
+        check_int("edge.stats_window", self.stats_window, 10, 1_000_000)
         check_range("edge.spin_margin", self.spin_margin, 0.0, 0.01)
         check_range("edge.switch_interval", self.switch_interval, 1e-5, 0.1)
-        _check_int("edge.realtime_priority", self.realtime_priority, 0, 99)
-        _check_int("edge.process_priority", self.process_priority, 0, max(0, self.realtime_priority - 1))
+        check_int("edge.realtime_priority", self.realtime_priority, 0, 99)
+        check_int("edge.process_priority", self.process_priority, 0, max(0, self.realtime_priority - 1))
         for i, cpu in enumerate(self.cpu_affinity):
-            _check_int(f"edge.cpu_affinity[{i}]", cpu, 0, 4095)
+            check_int(f"edge.cpu_affinity[{i}]", cpu, 0, 4095)
 
     @property
     def period(self) -> float:
@@ -234,13 +234,6 @@ class EdgeConfig:
             "regulator": self.regulator_driver,
             "camera": None if self.camera is None else str(self.camera.get("driver", "opencv")),
         }
-
-
-def _check_int(key: str, value: object, lo: int, hi: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"{key} = {value!r}: expected an integer")
-    if not lo <= value <= hi:
-        raise ConfigError(f"{key} = {value!r}: allowed range is [{lo}, {hi}]")
 
 
 def _string(data: Mapping[str, Any], key: str, default: str) -> str:

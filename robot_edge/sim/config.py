@@ -18,7 +18,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from common.config import ConfigError, check_range, dataclass_from_mapping
+from common.config import ConfigError, check_int, check_range, dataclass_from_mapping
 
 WORLD_NAMES = ("carpet", "obstacle_course", "ledge")
 """Worlds :mod:`robot_edge.sim.worlds` can build (chosen by ``world`` in the configuration)."""
@@ -90,12 +90,8 @@ class SimConfig:
         if self.world not in WORLD_NAMES:
             raise ConfigError(f"sim.world = {self.world!r}: allowed values are {', '.join(WORLD_NAMES)}")
         check_range("sim.timestep", self.timestep, 1e-5, 0.01)
-        if isinstance(self.links_per_limb, bool) or not isinstance(self.links_per_limb, int):
-            raise ConfigError(f"sim.links_per_limb = {self.links_per_limb!r}: expected an integer")
-        check_range("sim.links_per_limb", self.links_per_limb, 2, 32)
-        if isinstance(self.noslip_iterations, bool) or not isinstance(self.noslip_iterations, int):
-            raise ConfigError(f"sim.noslip_iterations = {self.noslip_iterations!r}: expected an integer")
-        check_range("sim.noslip_iterations", self.noslip_iterations, 0, 100)
+        check_int("sim.links_per_limb", self.links_per_limb, 2, 32)
+        check_int("sim.noslip_iterations", self.noslip_iterations, 0, 100)
         check_range("sim.regulator_tau", self.regulator_tau, 0.0, 5.0)
         check_range("sim.limb_stiffness", self.limb_stiffness, 0.0, 100.0, lo_open=True)
         check_range("sim.hinge_kp", self.hinge_kp, 0.0, 1e5, lo_open=True)
@@ -157,10 +153,7 @@ class SimCameraConfig:
     def __post_init__(self) -> None:
         check_range("camera.fps", self.fps, 0.0, 240.0, lo_open=True)
         for key in ("width", "height"):
-            value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise ConfigError(f"camera.{key} = {value!r}: expected an integer")
-            check_range(f"camera.{key}", value, 16, 2048)
+            check_int(f"camera.{key}", getattr(self, key), 16, 2048)
         check_range("camera.fovy_deg", self.fovy_deg, 1.0, 170.0)
         check_range("camera.baseline", self.baseline, 0.001, 1.0)
         check_range("camera.tilt_deg", self.tilt_deg, -90.0, 90.0)

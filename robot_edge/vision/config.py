@@ -10,7 +10,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Final
 
-from common.config import ConfigError, check_range, dataclass_from_mapping
+from common.config import ConfigError, check_int, check_range, dataclass_from_mapping
 from common.mapcodec import MAX_DOWNSAMPLE, SCALES, Codec
 from robot_edge.vision.calibration import NOMINAL_SENSOR_WIDTH_MM, PAPER_BASELINE_M, PAPER_FOCAL_MM
 
@@ -106,30 +106,30 @@ class VisionConfig:
                 raise ConfigError(f"vision.{key} = {getattr(self, key)!r}: expected true or false")
         if self.calibration is not None and not isinstance(self.calibration, str):
             raise ConfigError(f"vision.calibration = {self.calibration!r}: expected a path string")
-        _int("block_size", self.block_size, 5, 255)
+        check_int("vision.block_size", self.block_size, 5, 255)
         if self.block_size % 2 == 0:
             raise ConfigError(f"vision.block_size = {self.block_size}: must be odd")
-        _int("sgbm_block_size", self.sgbm_block_size, 1, 31)
+        check_int("vision.sgbm_block_size", self.sgbm_block_size, 1, 31)
         if self.sgbm_block_size % 2 == 0:
             raise ConfigError(f"vision.sgbm_block_size = {self.sgbm_block_size}: must be odd")
-        _int("num_disparities", self.num_disparities, 16, 1024)
+        check_int("vision.num_disparities", self.num_disparities, 16, 1024)
         if self.num_disparities % 16:
             raise ConfigError(f"vision.num_disparities = {self.num_disparities}: must be a multiple of 16")
-        _int("min_disparity", self.min_disparity, -256, 256)
-        _int("texture_threshold", self.texture_threshold, 0, 10000)
-        _int("uniqueness_ratio", self.uniqueness_ratio, 0, 100)
-        _int("prefilter_cap", self.prefilter_cap, 1, 63)
-        _int("speckle_window_size", self.speckle_window_size, 0, 10000)
-        _int("speckle_range", self.speckle_range, 0, 64)
-        _int("disp12_max_diff", self.disp12_max_diff, -1, 64)
-        _int("dense_max_gap", self.dense_max_gap, 1, 4096)
-        _int("nearest_min_pixels", self.nearest_min_pixels, 1, 1_000_000)
-        _int("downsample", self.downsample, 1, MAX_DOWNSAMPLE)
-        _int("zstd_level", self.zstd_level, 1, 22)
+        check_int("vision.min_disparity", self.min_disparity, -256, 256)
+        check_int("vision.texture_threshold", self.texture_threshold, 0, 10000)
+        check_int("vision.uniqueness_ratio", self.uniqueness_ratio, 0, 100)
+        check_int("vision.prefilter_cap", self.prefilter_cap, 1, 63)
+        check_int("vision.speckle_window_size", self.speckle_window_size, 0, 10000)
+        check_int("vision.speckle_range", self.speckle_range, 0, 64)
+        check_int("vision.disp12_max_diff", self.disp12_max_diff, -1, 64)
+        check_int("vision.dense_max_gap", self.dense_max_gap, 1, 4096)
+        check_int("vision.nearest_min_pixels", self.nearest_min_pixels, 1, 1_000_000)
+        check_int("vision.downsample", self.downsample, 1, MAX_DOWNSAMPLE)
+        check_int("vision.zstd_level", self.zstd_level, 1, 22)
         if self.map_scale not in SCALES:
             raise ConfigError(f"vision.map_scale = {self.map_scale!r}: allowed values are {SCALES}")
-        _int("num_threads", self.num_threads, -1, 64)
-        _int("match_bands", self.match_bands, 1, 16)
+        check_int("vision.num_threads", self.num_threads, -1, 64)
+        check_int("vision.match_bands", self.match_bands, 1, 16)
         if not isinstance(self.window, tuple) or len(self.window) != 4:
             raise ConfigError(f"vision.window = {self.window!r}: expected [x0, x1, y0, y1] fractions")
         for v in self.window:
@@ -160,8 +160,3 @@ class VisionConfig:
         return dataclass_from_mapping(cls, data, "vision.")
 
 
-def _int(key: str, value: Any, lo: int, hi: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"vision.{key} = {value!r}: expected an integer")
-    if not lo <= value <= hi:
-        raise ConfigError(f"vision.{key} = {value!r}: allowed range is [{lo}, {hi}]")
