@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from robot_edge.camera.base import MERGED_HEIGHT, MERGED_WIDTH, Camera, CameraError, Frame
+from robot_edge.camera.base import MERGED_HEIGHT, MERGED_WIDTH, Camera, CameraError, Frame, check_section_keys
 
 CaptureFactory = Callable[[int | str, int], Any]
 """Builds a capture object with the cv2.VideoCapture API from (device, api_preference)."""
@@ -109,10 +109,7 @@ class OpenCVCamera(Camera):
     @classmethod
     def from_section(cls, section: Mapping[str, Any]) -> OpenCVCamera:
         """Build from the ``[camera]`` table (``driver = "opencv"``); unknown keys are errors."""
-        unknown = sorted(set(section) - _SECTION_KEYS)
-        if unknown:
-            known = ", ".join(sorted(_SECTION_KEYS))
-            raise CameraError(f"unknown key 'camera.{unknown[0]}' for the opencv driver; known keys: {known}")
+        check_section_keys(section, _SECTION_KEYS, "opencv")
         kwargs = {k: v for k, v in section.items() if k != "driver"}
         return cls(**kwargs)
 

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from robot_edge.camera.base import Camera, CameraError, Frame
+from robot_edge.camera.base import Camera, CameraError, Frame, check_section_keys
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp")
 """File name endings taken as images in a replay folder."""
@@ -77,10 +77,7 @@ class ReplayCamera(Camera):
     @classmethod
     def from_section(cls, section: Mapping[str, Any]) -> ReplayCamera:
         """Build from the ``[camera]`` table (``driver = "replay"``); unknown keys are errors."""
-        unknown = sorted(set(section) - _SECTION_KEYS)
-        if unknown:
-            known = ", ".join(sorted(_SECTION_KEYS))
-            raise CameraError(f"unknown key 'camera.{unknown[0]}' for the replay driver; known keys: {known}")
+        check_section_keys(section, _SECTION_KEYS, "replay")
         if "path" not in section:
             raise CameraError("camera.path is required for the replay driver")
         return cls(**{k: v for k, v in section.items() if k != "driver"})
