@@ -22,6 +22,7 @@ from common.kinematics.module import (
     project_to_backbone,
 )
 from common.kinematics.robot import limb_base_transforms, tip_positions
+from robot_edge.sim.camera import StereoRenderer
 from robot_edge.sim.config import SimCameraConfig, SimConfig, split_section
 from robot_edge.sim.model import (
     TIP_PAD_HALF_ANGLE,
@@ -32,7 +33,7 @@ from robot_edge.sim.model import (
     tip_pad,
 )
 from robot_edge.sim.simulation import Simulation
-from robot_edge.sim.worlds import build_world
+from robot_edge.sim.worlds import ROUGH_FLAT_RADIUS, ROUGH_GRID, ROUGH_HALF_SIZE, build_world, rough, rough_elevation
 
 # After robot_edge.sim, which chooses MuJoCo's GL backend (EGL without a display) before MuJoCo is imported.
 mujoco = importlib.import_module("mujoco")
@@ -293,7 +294,7 @@ def test_config_validation_names_the_key() -> None:
     assert sim.world == "ledge" and cam.fps == 30.0
 
 
-@pytest.mark.parametrize("world", ["carpet", "obstacle_course", "ledge"])
+@pytest.mark.parametrize("world", ["carpet", "obstacle_course", "ledge", "rough"])
 def test_every_world_compiles_and_the_robot_starts_on_its_floor(world: str) -> None:
     sim = Simulation(ROBOT, SimConfig(world=world), threaded=False)
     sim.run_for(0.5)
@@ -319,3 +320,61 @@ def test_obstacle_course_gap_is_narrower_than_the_robot() -> None:
 def test_mjcf_is_deterministic() -> None:
     w = build_world("carpet")
     assert build_mjcf(ROBOT, SimConfig(), w) == build_mjcf(ROBOT, SimConfig(), w)
+
+
+# --- the rough world and the camera payload --------------------------------------------------------
+
+
+def _ground_height(sim: Simulation, x: float, y: float) -> float:
+    geom = np.array([-1], dtype=np.int32)
+    distance = mujoco.mj_ray(sim.model, sim.data, np.array([x, y, 1.0]), np.array([0.0, 0.0, -1.0]), None, 1, -1,
+                             geom)
+    assert sim.model.geom(int(geom[0])).name == "terrain"
+    return 1.0 - float(distance)
+
+
+def test_rough_world_is_the_terrain_it_was_asked_for() -> None:
+    height, seed = 0.05, 3
+    sim = Simulation(ROBOT, SimConfig(world="rough", terrain_height=height, terrain_seed=seed), threaded=False)
+    sim.place(3.0, 3.0, 0.0)  # off the terrain, out of the rays' way
+    z = rough_elevation(height, seed)
+    assert float(z.max() - z.min()) == pytest.approx(height, rel=1e-12)  # peak to peak, about the start level
+    assert abs(float(z.max() + z.min())) < 0.2 * height
+    step = 2.0 * ROUGH_HALF_SIZE / (ROUGH_GRID - 1)
+    rng = np.random.default_rng(0)
+    for i, j in rng.integers(0, ROUGH_GRID, size=(100, 2)):
+        # what the robot's contacts see (a ray cast on the compiled heightfield) is the generated terrain
+        x, y = -ROUGH_HALF_SIZE + j * step, -ROUGH_HALF_SIZE + i * step
+        assert _ground_height(sim, x, y) == pytest.approx(z[i, j], abs=1e-6)
+    for r in (0.0, 0.1, ROUGH_FLAT_RADIUS[0] - step):  # flat where the robot starts
+        assert abs(_ground_height(sim, r, 0.0)) < 1e-6 and abs(_ground_height(sim, 0.0, -r)) < 1e-6
+    assert not np.array_equal(z, rough_elevation(height, seed + 1))
+    np.testing.assert_array_equal(z, rough_elevation(height, seed))  # a seed names one terrain
+    with pytest.raises(ValueError, match="height"):
+        rough(0.0)
+    for bad in ({"terrain_height": 0.0}, {"terrain_height": 0.5}, {"terrain_seed": -1}, {"payload_mass": -0.1}):
+        with pytest.raises(ConfigError):
+            SimConfig(**bad)  # type: ignore[arg-type]
+
+
+def test_camera_payload_sits_on_limb1s_tip_and_hides_nothing() -> None:
+    payload = 0.12
+    plain = Simulation(ROBOT, SimConfig(), fixed_base=True, threaded=False)
+    loaded = Simulation(ROBOT, SimConfig(payload_mass=payload), fixed_base=True, threaded=False)
+    assert sum(loaded.model.body_mass) == pytest.approx(ROBOT.body.total_mass + payload, rel=1e-12)
+    geom = loaded.model.geom("payload")
+    assert geom.contype[0] == 0 and geom.conaffinity[0] == 0  # touches nothing
+    # the whole robot's centre of mass moves towards Limb1's tip by the lever rule
+    tip = loaded.tip_positions()[0]
+    com0, com1 = plain.centre_of_mass(), loaded.centre_of_mass()
+    expected = (ROBOT.body.total_mass * com0 + payload * tip) / (ROBOT.body.total_mass + payload)
+    np.testing.assert_allclose(com1, expected, atol=1e-9)
+    # not rendered: the cameras see exactly what they see without it
+    images = []
+    for sim in (plain, loaded):
+        renderer = StereoRenderer(sim)
+        try:
+            images.append(renderer.merged_bgr())
+        finally:
+            renderer.close()
+    np.testing.assert_array_equal(images[0], images[1])

@@ -29,6 +29,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from robot_edge.sim.config import WORLD_NAMES
+
 EDGE_CONFIG = """\
 # Written by tetra demo: the simulated robot on loopback (see deploy/robot.sim.toml for the keys).
 robot_id = "{robot_id}"
@@ -67,7 +69,8 @@ block_size = 21
 calibration = "{calibration}"
 """
 
-WORLDS = ("obstacle_course", "carpet", "ledge")
+WORLDS = ("obstacle_course", *(w for w in WORLD_NAMES if w != "obstacle_course"))
+"""The simulated worlds the demo offers, the obstacle course (its default) first."""
 STARTUP_TIMEOUT = 90.0
 """s. The edge builds the MuJoCo model and its renderer before it comes online; on a loaded 2-core
 machine that can take tens of seconds."""

@@ -20,7 +20,7 @@ from typing import Any
 
 from common.config import ConfigError, check_int, check_range, dataclass_from_mapping
 
-WORLD_NAMES = ("carpet", "obstacle_course", "ledge")
+WORLD_NAMES = ("carpet", "obstacle_course", "ledge", "rough")
 """Worlds :mod:`robot_edge.sim.worlds` can build (chosen by ``world`` in the configuration)."""
 
 #: Keys a driver table may carry that belong to the edge, not to the simulation.
@@ -32,7 +32,16 @@ class SimConfig:
     """Physics of the simulated robot (MuJoCo)."""
 
     world: str = "carpet"
-    """Which world to build: "carpet" (flat floor), "obstacle_course" (Fig. 10/11), "ledge" (Fig. 9)."""
+    """Which world to build: "carpet" (flat floor), "obstacle_course" (Fig. 10/11), "ledge" (Fig. 9), "rough"
+    (uneven carpet, Sec. IV-D)."""
+    terrain_height: float = 0.03
+    """m. Peak-to-peak height of the "rough" world's bumps (about 80 mm across; other worlds ignore it)."""
+    terrain_seed: int = 0
+    """Seed of the "rough" world's random terrain, so that a terrain can be named and driven again."""
+    payload_mass: float = 0.0
+    """kg. Mass carried on Limb1's tip: the stereo camera and its mount. The paper gives 0.65 kg for the robot
+    and 0.15 kg per module but no mass for the camera it carries; 0 keeps the paper's totals. A lab that weighs
+    its camera sets it here (it raises the centre of mass and swings with Limb1's CoG shift)."""
     timestep: float = 0.001
     """s. MuJoCo integration step (1 ms: stable with the stiff limbs below, their damping integrated implicitly)."""
     noslip_iterations: int = 3
@@ -101,6 +110,9 @@ class SimConfig:
         check_range("sim.tip_friction", self.tip_friction, 0.0, 10.0, lo_open=True)
         check_range("sim.hub_radius", self.hub_radius, 0.001, 0.5)
         check_range("sim.imu_noise", self.imu_noise, 0.0, 1.0)
+        check_range("sim.terrain_height", self.terrain_height, 0.0, 0.2, lo_open=True)
+        check_int("sim.terrain_seed", self.terrain_seed, 0, 2**32 - 1)
+        check_range("sim.payload_mass", self.payload_mass, 0.0, 2.0)
         if isinstance(self.seed, bool) or not isinstance(self.seed, int):
             raise ConfigError(f"sim.seed = {self.seed!r}: expected an integer")
         check_range("sim.realtime_factor", self.realtime_factor, 0.01, 100.0)

@@ -166,6 +166,13 @@ def _limb_xml(robot: RobotConfig, sim: SimConfig, cam: SimCameraConfig | None, l
                 f'pos="0 0 {seg + pad_z:.9g}" mass="0"{rgba}/>'
             )
             lines.append(f'{ind}<site name="limb{j}_tip" pos="0 0 {seg:.9g}" size="0.004"/>')
+            if limb == 0 and sim.payload_mass > 0.0:
+                # the camera's mass at the tip's centre; no collision, and group 4 is not rendered, so it
+                # neither touches anything nor hides the cameras' view
+                lines.append(
+                    f'{ind}<geom name="payload" type="sphere" size="0.015" pos="0 0 {seg:.9g}" '
+                    f'mass="{sim.payload_mass:.9g}" contype="0" conaffinity="0" group="4"/>'
+                )
             if limb == 0 and cam is not None:
                 lines.extend(_camera_xml(cam, seg, ind))
         depth += 1

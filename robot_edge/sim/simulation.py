@@ -137,7 +137,7 @@ class Simulation(BackgroundLoop):
         self.robot = robot
         self.config = sim if sim is not None else SimConfig()
         self.camera_config = camera if camera is not None else SimCameraConfig()
-        self.world = world if world is not None else build_world(self.config.world)
+        self.world = world if world is not None else build_world(self.config.world, self.config)
         self.model, self.layout = compile_model(
             robot, self.config, self.world, self.camera_config, fixed_base=fixed_base
         )

@@ -4,6 +4,7 @@
 - ``obstacle_course``: the paper's teleoperation course (Fig. 10, Fig. 11): three textured obstacles on the
   carpet and a gap between two walls narrower than the robot's footprint.
 - ``ledge``: an elevated floor with an edge to fall from onto the carpet below (the topple test, Fig. 9).
+- ``rough``: uneven carpet, smooth random bumps (the uneven ground Sec. IV-D names as what tips a fast crawl).
 
 Every world spawns the robot with its {O_R} X axis along the world's +X. Environment geoms are in collision
 group 2 (``contype=2, conaffinity=1``) and the robot's in group 1, so the robot touches the world but never
@@ -12,10 +13,13 @@ itself (limb-limb contacts would need a model of the soft shells that this simul
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Final
 
-from robot_edge.sim.config import WORLD_NAMES
+import numpy as np
+
+from robot_edge.sim.config import WORLD_NAMES, SimConfig
 
 ENV_COLLISION: Final = 'class="env" contype="2" conaffinity="1"'
 """Default class (its friction is the configured ground friction) and collision bits of every environment
@@ -114,9 +118,79 @@ def ledge(height: float = 0.25, edge_x: float = 0.16) -> World:
     return World("ledge", _ASSETS, _floor(extra), (0.0, 0.0), height, f"{height * 1000:.0f} mm ledge at x = {edge_x} m")
 
 
-def build_world(name: str) -> World:
-    """The world called ``name`` (one of :data:`robot_edge.sim.config.WORLD_NAMES`)."""
-    builders = {"carpet": carpet, "obstacle_course": obstacle_course, "ledge": ledge}
+ROUGH_HALF_SIZE: Final = 2.0
+"""m. The rough world's terrain spans x, y in [-2, 2] (beyond it the flat carpet continues at the start level)."""
+ROUGH_GRID: Final = 201
+"""Heightfield samples per side: a 20 mm grid, fine enough for the 40 mm limbs and the bumps' 80 mm scale."""
+ROUGH_FLAT_RADIUS: Final = (0.15, 0.40)
+"""m. The terrain is flat at the start level within the first radius of the spawn point and reaches its full
+height at the second, so the robot starts standing level."""
+
+
+def rough_elevation(height: float, seed: int, correlation: float = 0.08) -> np.ndarray:
+    """Heights (m) of the rough world on its ``ROUGH_GRID`` square grid, rows along +Y, relative to the start.
+
+    White noise low-passed by a Gaussian of ``correlation`` m (bumps about that wide), scaled to span
+    ``height`` m peak to peak about the start level (so +-height/2), and faded to 0 near the spawn point.
+    Reproducible from ``seed``.
+    """
+    n, half = ROUGH_GRID, ROUGH_HALF_SIZE
+    noise = np.random.default_rng(seed).standard_normal((n, n))
+    k = np.fft.fftfreq(n, d=2.0 * half / (n - 1))  # cycles per metre
+    kx, ky = np.meshgrid(k, k)
+    smooth = np.real(np.fft.ifft2(np.fft.fft2(noise) * np.exp(-((math.pi * correlation) ** 2) * (kx**2 + ky**2))))
+    smooth -= 0.5 * (smooth.max() + smooth.min())
+    smooth *= height / (smooth.max() - smooth.min())
+    x = np.linspace(-half, half, n)
+    r = np.hypot(*np.meshgrid(x, x))
+    inner, outer = ROUGH_FLAT_RADIUS
+    fade = np.clip((r - inner) / (outer - inner), 0.0, 1.0)
+    out: np.ndarray = smooth * fade * fade * (3.0 - 2.0 * fade)  # smoothstep: no kink at the flat patch's rim
+    return out
+
+
+def rough(height: float = 0.03, seed: int = 0) -> World:
+    """Uneven carpet: smooth random bumps ``height`` m peak to peak, about 80 mm across (Sec. IV-D).
+
+    A MuJoCo heightfield over 4 m x 4 m centred on the spawn point, flat where the robot starts. The flat
+    carpet plane lies just under the terrain's lowest point, so beyond the terrain's edge (2 m out) the floor
+    steps down by about ``height / 2``.
+    """
+    if not (math.isfinite(height) and 0.0 < height <= 0.2):
+        raise ValueError(f"rough world: height = {height!r} m, expected 0 < height <= 0.2")
+    z = rough_elevation(height, seed)
+    low = float(z.min())
+    span = float(z.max()) - low
+    # MuJoCo scales the (normalised) samples to [0, size_z] and lifts them by the geom's z; size_z = span and
+    # pos z = low put every sample back at its height relative to the start level.
+    # (the elevation attribute lists its rows from +Y to -Y, hence the flip)
+    samples = " ".join(f"{v:.5f}" for v in np.flipud((z - low) / span).ravel())
+    half = ROUGH_HALF_SIZE
+    assets = _ASSETS + (
+        f'    <hfield name="bumps" nrow="{ROUGH_GRID}" ncol="{ROUGH_GRID}" size="{half} {half} {span:.6f} 0.02" '
+        f'elevation="{samples}"/>\n'
+    )
+    terrain = (
+        f'    <geom name="terrain" type="hfield" hfield="bumps" pos="0 0 {low:.6f}" material="carpet" '
+        f'{ENV_COLLISION}/>\n'
+    )
+    floor = _floor(terrain).replace('size="20 20 0.1"', f'size="20 20 0.1" pos="0 0 {low - 0.001:.6f}"')
+    return World("rough", assets, floor, (0.0, 0.0), 0.0,
+                 f"uneven carpet, bumps {height * 1000:.0f} mm peak to peak (seed {seed})")
+
+
+def build_world(name: str, config: SimConfig | None = None) -> World:
+    """The world called ``name`` (one of :data:`robot_edge.sim.config.WORLD_NAMES`).
+
+    ``config`` supplies the rough world's ``terrain_height`` and ``terrain_seed`` (defaults otherwise).
+    """
+    cfg = config if config is not None else SimConfig()
+    builders = {
+        "carpet": carpet,
+        "obstacle_course": obstacle_course,
+        "ledge": ledge,
+        "rough": lambda: rough(cfg.terrain_height, cfg.terrain_seed),
+    }
     if name not in builders:
         raise ValueError(f"unknown world {name!r}; known worlds: {', '.join(WORLD_NAMES)}")
     return builders[name]()
