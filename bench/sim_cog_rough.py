@@ -6,8 +6,9 @@ smooth random bumps about 80 mm across) for ``--seconds`` of simulated time per 
 shift off and on (the same terrain, start and stick, so every pair differs only in the shift), for every bump
 height and camera payload asked for. Per run it measures what robot_edge/sim/locomotion.py measures: tipping
 events (Limb1's axis more than 30 degrees from the vertical), the largest tilt, and the smallest static margin
-(CoM over the taped tips touching the ground, while three touch); per condition it prints their totals and
-medians, and how many pairs the shift made better, worse or left alone.
+(CoM over the taped tips touching the ground, while three touch) and how often the support edge nearest to the
+CoM is the rear one (only then can moving the CoM forward raise the margin); per condition it prints their totals
+and medians, and how many pairs the shift made better, worse or left alone.
 
     MUJOCO_GL=egl .venv/bin/python bench/sim_cog_rough.py                          # 8 terrains, 30 and 60 mm
     MUJOCO_GL=egl .venv/bin/python bench/sim_cog_rough.py --seeds 4 --heights 0.06 --payloads 0,0.1 --jobs 2
@@ -32,8 +33,9 @@ from robot_edge.sim.config import SimConfig
 from robot_edge.sim.locomotion import run_gait
 from robot_edge.sim.simulation import Simulation
 
-Run = tuple[int, float, float]
-"""(tipping events, largest tilt in degrees, smallest static margin in mm)."""
+Run = tuple[int, float, float, float]
+"""(tipping events, largest tilt in degrees, smallest static margin in mm, share of samples in which the support
+edge nearest to the CoM is the rear one)."""
 
 
 def run(height: float, payload: float, seed: int, policy: str, period: float, stick: tuple[float, float],
@@ -42,7 +44,7 @@ def run(height: float, payload: float, seed: int, policy: str, period: float, st
                      SimConfig(world="rough", terrain_height=height, terrain_seed=seed, payload_mass=payload),
                      threaded=False)
     t = run_gait(sim, GaitCommand(sigma_x=stick[0], sigma_y=stick[1], cog_shift=policy), seconds)
-    return t.tipping_events, math.degrees(t.max_tilt), t.min_margin * 1000.0
+    return t.tipping_events, math.degrees(t.max_tilt), t.min_margin * 1000.0, t.rear_edge_fraction
 
 
 def _pairs(off: list[Run], on: list[Run], index: int, better_if_lower: bool, tie: float) -> str:
@@ -75,9 +77,9 @@ def main() -> int:
     print(f"# CoG shift on rough ground: stick ({sx:g}, {sy:g}), period {args.period:g} s, {args.seconds:g} s per "
           f"run, {args.seeds} terrains per row, shift off | on")
     print()
-    print("| bumps | payload | tipping events | tilt max, median (deg) | margin min, median (mm) | "
+    print("| bumps | payload | tipping events | tilt max, median (deg) | margin min, median (mm) | rear edge nearest | "
           "pairs better/worse/same: tips, tilt (>0.5 deg), margin (>1 mm) |")
-    print("| ---: | ---: | --- | --- | --- | --- |")
+    print("| ---: | ---: | --- | --- | --- | --- | --- |")
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         for height in heights:
             for payload in payloads:
@@ -91,10 +93,11 @@ def main() -> int:
                 tips = f"{sum(r[0] for r in off)} / {sum(r[0] for r in on)}"
                 tilt = f"{statistics.median(r[1] for r in off):.1f} / {statistics.median(r[1] for r in on):.1f}"
                 margin = f"{statistics.median(r[2] for r in off):.1f} / {statistics.median(r[2] for r in on):.1f}"
+                rear = f"{statistics.median(r[3] for r in off):.0%} / {statistics.median(r[3] for r in on):.0%}"
                 pairs = ", ".join((_pairs(off, on, 0, True, 0), _pairs(off, on, 1, True, 0.5),
                                    _pairs(off, on, 2, False, 1.0)))
-                print(f"| {height * 1000:.0f} mm | {payload * 1000:.0f} g | {tips} | {tilt} | {margin} | {pairs} |",
-                      flush=True)
+                print(f"| {height * 1000:.0f} mm | {payload * 1000:.0f} g | {tips} | {tilt} | {margin} | {rear} | "
+                      f"{pairs} |", flush=True)
     print()
     print(f"{time.monotonic() - started:.0f} s; reproduce: MUJOCO_GL=egl .venv/bin/python bench/sim_cog_rough.py "
           f"--seeds {args.seeds} --heights {args.heights} --payloads {args.payloads} --period {args.period:g} "

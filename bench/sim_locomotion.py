@@ -100,14 +100,16 @@ def main(argv: list[str] | None = None) -> int:
               f"{stats([math.degrees(t.heading_change) for t in trials])} | "
               f"{stats([t.lateral * 1000 for t in trials])} | {stats([t.speed * 1000 for t in trials])} |")
     print("\n## CoG shift (Sec. IV-D) on a fast crawl: forward stick, period 1.5 s, 20 s")
-    print("| CoG shift | forward mm | max tilt deg | mean tilt deg | tipping events | min margin mm | mean margin mm |")
-    print("|---|---|---|---|---|---|---|")
+    print("| CoG shift | forward mm | max tilt deg | mean tilt deg | tipping events | min margin mm | mean margin mm | "
+          "nearest edge at min, deg | rear edge nearest |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for policy in ("off", "on"):
         for friction in (0.75, 1.0, 1.25):
             t = trial(1.5, friction, 1.0, GaitCommand(sigma_y=0.12, cog_shift=policy), args.seconds)
             print(f"| {policy} (friction x{friction:g}) | {t.forward * 1000:+.0f} | {math.degrees(t.max_tilt):.1f} | "
                   f"{math.degrees(t.mean_tilt):.1f} | {t.tipping_events} | {t.min_margin * 1000:.1f} | "
-                  f"{t.mean_margin * 1000:.1f} |", flush=True)
+                  f"{t.mean_margin * 1000:.1f} | {math.degrees(t.min_margin_edge):+.0f} | {t.rear_edge_fraction:.0%} |",
+                  flush=True)
     print("\n## forward speed against stick (period 2 s, nominal friction and stiffness, 20 s)")
     print("| sigma_y | forward mm | lateral mm | heading deg | v mm/s |")
     print("|---|---|---|---|---|")

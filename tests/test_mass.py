@@ -19,6 +19,7 @@ from common.kinematics.mass import (
     centre_of_gravity_world,
     limb_centroids,
     lowest_points,
+    nearest_edge_normal,
     stability_margin,
     static_stability,
     support_polygon,
@@ -328,6 +329,21 @@ def test_limb1_bend_recovers_a_crawl_stance_whose_cog_fell_behind_the_support() 
         margins.append(after.margin)
     assert np.all(np.diff(margins) > 0.0)
     assert margins[-1] > 0.0  # fully bent, Limb1 brings the CoG back over the support
+
+
+def test_nearest_edge_normal_points_over_the_edge_the_margin_measures() -> None:
+    triangle = support_polygon([(0.2, 0.0), (-0.1, 0.15), (-0.1, -0.15)])  # apex ahead, base behind
+    np.testing.assert_allclose(nearest_edge_normal((-0.05, 0.0), triangle), (-1.0, 0.0), atol=1e-15)  # rear
+    side = nearest_edge_normal((0.0, 0.08), triangle)  # near the left edge: its normal points left and ahead
+    assert side[1] > 0.0 and side[0] > 0.0 and np.linalg.norm(side) == pytest.approx(1.0, abs=1e-15)
+    # moving the point against the normal by d raises the margin by d while that edge stays the nearest
+    m0 = float(stability_margin((0.0, 0.08), triangle))
+    assert float(stability_margin(np.array((0.0, 0.08)) - 0.01 * side, triangle)) == pytest.approx(m0 + 0.01,
+                                                                                                    abs=1e-15)
+    with pytest.raises(ValueError, match="outside"):
+        nearest_edge_normal((1.0, 0.0), triangle)
+    with pytest.raises(ValueError, match=">= 3"):
+        nearest_edge_normal((0.0, 0.0), triangle[:2])
 
 
 def test_static_stability_input_checks() -> None:

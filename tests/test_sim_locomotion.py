@@ -105,6 +105,16 @@ def test_one_rear_limb_alone_pushes_forward_and_turns_away_from_its_side(period:
     assert -sense * t.heading_change > math.radians(10.0), t.summary()
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_forward_stick_crawls_forward_over_uneven_ground(seed: int) -> None:
+    # The rough world (30 mm bumps about 80 mm across): the crawl still advances and nothing tips.
+    sim = Simulation(RobotConfig(gait=GaitConfig(period=2.0)), SimConfig(world="rough", terrain_seed=seed),
+                     threaded=False)
+    t = run_gait(sim, GaitCommand(sigma_y=0.12), 20.0)
+    assert t.forward > 0.1 and abs(t.lateral) < t.forward, t.summary()
+    assert t.tipping_events == 0 and t.final_upright > 0.9, t.summary()
+
+
 def test_cog_shift_moves_the_centre_of_mass_forward_during_a_fast_crawl() -> None:
     # The mechanism of Sec. IV-D, measured on the physics: Limb1 bends forward and the CoM follows.
     def mean_com_x(policy: str) -> float:

@@ -204,6 +204,29 @@ def stability_margin(points_xy: ArrayLike, polygon: ArrayLike) -> FloatArray:
     return margin
 
 
+def nearest_edge_normal(point_xy: ArrayLike, polygon: ArrayLike) -> FloatArray:
+    """Outward unit normal (2,) of the support polygon's edge nearest to a point inside it.
+
+    The edge that sets :func:`stability_margin`: the robot would tip over it first, towards this normal.
+    ``polygon`` is :func:`support_polygon`'s output with at least three vertices; the point must be inside
+    (margin >= 0), where "nearest edge" is unambiguous up to ties (the first is returned).
+    """
+    pt = np.asarray(point_xy, dtype=np.float64)
+    poly = np.asarray(polygon, dtype=np.float64).reshape(-1, 2)
+    if pt.shape != (2,) or len(poly) < 3:
+        raise ValueError(f"nearest_edge_normal: expected one point (2,) and a polygon of >= 3 vertices, got "
+                         f"{pt.shape} and {len(poly)}")
+    edges = np.roll(poly, -1, axis=0) - poly
+    lengths = np.linalg.norm(edges, axis=-1)
+    rel = pt - poly
+    signed = (edges[:, 0] * rel[:, 1] - edges[:, 1] * rel[:, 0]) / lengths
+    if signed.min() < 0.0:
+        raise ValueError("nearest_edge_normal: the point is outside the polygon")
+    k = int(np.argmin(signed))
+    normal: FloatArray = np.array([edges[k, 1], -edges[k, 0]]) / lengths[k]  # right of an anti-clockwise edge
+    return normal
+
+
 @dataclass(frozen=True)
 class StaticStability:
     """Static stability of one robot configuration (Sec. IV-D); world frame, metres.

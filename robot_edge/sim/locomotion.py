@@ -8,7 +8,8 @@ simulation exactly as the edge would send them, and the ground truth is sampled 
 - the heading change (unwrapped, anti-clockwise positive, so clockwise is negative),
 - the body tilt (angle of Limb1's axis from the vertical) and tipping events (tilt above a threshold),
 - the static stability margin of the centre of mass over the simulated contact points, whenever at
-  least three limbs touch the floor (:func:`common.kinematics.mass.stability_margin`),
+  least three limbs touch the floor (:func:`common.kinematics.mass.stability_margin`), and which way the
+  edge that sets it faces (the robot would tip over that edge first),
 - the fraction of time each tip is off the floor (the swing half of a stiff limb lifts it).
 
 Nothing here is scripted motion: the only inputs to the physics are the 12 pressures.
@@ -27,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from common.gait import GaitCommand, GaitCore, GaitState
-from common.kinematics.mass import stability_margin, support_polygon
+from common.kinematics.mass import nearest_edge_normal, stability_margin, support_polygon
 from common.kinematics.robot import LIMB_COUNT
 from common.remap import ORIENTATIONS
 from robot_edge.sim.simulation import Pose, Simulation
@@ -66,6 +67,13 @@ class Trial:
     """m. Smallest static stability margin seen while at least three limbs touched the floor."""
     mean_margin: float = math.nan
     """m. Mean of that margin."""
+    min_margin_edge: float = math.nan
+    """rad. Direction, in the role frame's ground plane (0 = forward, +pi/2 = left, +-pi = rear), of the outward
+    normal of the support edge nearest to the CoM when the margin was smallest: where the robot was closest to
+    tipping over. NaN if the CoM was never inside a three-pad support."""
+    rear_edge_fraction: float = math.nan
+    """Fraction of the three-pad samples (CoM inside) in which the nearest edge faced backward (normal within 45
+    degrees of -X): only then does moving the CoM forward (Sec. IV-D's CoG shift) raise the margin."""
     lift_fraction: FloatArray = field(default_factory=lambda: np.zeros(LIMB_COUNT))
     """Per limb, fraction of samples in which its taped end cap (pad) did not touch the world."""
     final_upright: float = 1.0
@@ -92,7 +100,8 @@ class Trial:
             f"fwd {self.forward * 1000:+7.1f} mm  lat {self.lateral * 1000:+6.1f} mm  "
             f"v {self.forward_speed * 1000:+5.1f} mm/s  dpsi {math.degrees(self.heading_change):+6.1f} deg  "
             f"tilt max {math.degrees(self.max_tilt):4.1f} deg  tips {self.tipping_events}  "
-            f"margin min {self.min_margin * 1000:+6.1f} mm"
+            f"margin min {self.min_margin * 1000:+6.1f} mm (edge at {math.degrees(self.min_margin_edge):+4.0f} deg, "
+            f"rear edge nearest {self.rear_edge_fraction:.0%})"
         )
 
 
@@ -137,6 +146,7 @@ def run_gait(
     unwrapped = 0.0
     tilts: list[float] = []
     margins: list[float] = []
+    edges: list[tuple[float, float]] = []  # (margin, direction of the nearest edge's normal) while inside
     lifted = np.zeros(LIMB_COUNT)
     samples = 0
     tipping = 0
@@ -166,7 +176,13 @@ def run_gait(
         if int(contacts.sum()) >= 3:
             tips = sim.tip_positions()[contacts, :2]
             com = sim.centre_of_mass()[:2]
-            margins.append(float(stability_margin(com, support_polygon(tips))))
+            polygon = support_polygon(tips)
+            margin = float(stability_margin(com, polygon))
+            margins.append(margin)
+            if margin > 0.0 and len(polygon) >= 3:
+                nx, ny = nearest_edge_normal(com, polygon)
+                edge = math.atan2(ny, nx) - now  # into the role frame (heading = its X axis on the floor)
+                edges.append((margin, (edge + math.pi) % (2.0 * math.pi) - math.pi))
     end = sim.pose()
     delta = end.position - start.position
     c, s = math.cos(heading0), math.sin(heading0)
@@ -184,6 +200,8 @@ def run_gait(
         tipping_events=tipping,
         min_margin=min(margins) if margins else math.inf,
         mean_margin=float(np.mean(margins)) if margins else math.nan,
+        min_margin_edge=min(edges)[1] if edges else math.nan,
+        rear_edge_fraction=(sum(abs(e) > 0.75 * math.pi for _, e in edges) / len(edges)) if edges else math.nan,
         lift_fraction=lifted / max(samples, 1),
         final_upright=float(role(end)[2, 2]),
     )
