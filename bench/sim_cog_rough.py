@@ -13,6 +13,12 @@ and medians, and how many pairs the shift made better, worse or left alone.
     MUJOCO_GL=egl .venv/bin/python bench/sim_cog_rough.py                          # 8 terrains, 30 and 60 mm
     MUJOCO_GL=egl .venv/bin/python bench/sim_cog_rough.py --seeds 4 --heights 0.06 --payloads 0,0.1 --jobs 2
     MUJOCO_GL=egl .venv/bin/python bench/sim_cog_rough.py --stick 0.06,0.10         # turning right while moving
+    MUJOCO_GL=egl .venv/bin/python bench/sim_cog_rough.py --world carpet --seeds 1 --stick 0,-0.12   # flat, backward
+    MUJOCO_GL=egl .venv/bin/python bench/sim_cog_rough.py --world carpet --seeds 1 --radius 0.0055   # no clipping
+
+``--world carpet`` runs the flat floor instead (the seed then names nothing: use ``--seeds 1``); ``--radius`` sets
+the module radius r of eq. (1) (default 12.5 mm; at 5.5 mm the whole stick range fits the pressure map, so the
+gait's arcs are realised without clipping, docs/simulation.md).
 """
 
 from __future__ import annotations
@@ -27,7 +33,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from common.config import GaitConfig, RobotConfig
+from common.config import GaitConfig, ModuleConfig, RobotConfig
 from common.gait import GaitCommand
 from robot_edge.sim.config import SimConfig
 from robot_edge.sim.locomotion import run_gait
@@ -38,10 +44,10 @@ Run = tuple[int, float, float, float]
 edge nearest to the CoM is the rear one)."""
 
 
-def run(height: float, payload: float, seed: int, policy: str, period: float, stick: tuple[float, float],
-        seconds: float) -> Run:
-    sim = Simulation(RobotConfig(gait=GaitConfig(period=period)),
-                     SimConfig(world="rough", terrain_height=height, terrain_seed=seed, payload_mass=payload),
+def run(world: str, radius: float, height: float, payload: float, seed: int, policy: str, period: float,
+        stick: tuple[float, float], seconds: float) -> Run:
+    sim = Simulation(RobotConfig(module=ModuleConfig(radius=radius), gait=GaitConfig(period=period)),
+                     SimConfig(world=world, terrain_height=height, terrain_seed=seed, payload_mass=payload),
                      threaded=False)
     t = run_gait(sim, GaitCommand(sigma_x=stick[0], sigma_y=stick[1], cog_shift=policy), seconds)
     return t.tipping_events, math.degrees(t.max_tilt), t.min_margin * 1000.0, t.rear_edge_fraction
@@ -62,6 +68,8 @@ def _pairs(off: list[Run], on: list[Run], index: int, better_if_lower: bool, tie
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--world", choices=("rough", "carpet"), default="rough")
+    parser.add_argument("--radius", type=float, default=ModuleConfig().radius, help="module radius r, m")
     parser.add_argument("--seeds", type=int, default=8, help="random terrains per condition")
     parser.add_argument("--heights", default="0.03,0.06", help="bump heights peak to peak, m")
     parser.add_argument("--payloads", default="0", help="camera masses on Limb1's tip, kg")
@@ -74,8 +82,8 @@ def main() -> int:
     payloads = [float(p) for p in args.payloads.split(",")]
     sx, sy = (float(v) for v in args.stick.split(","))
     started = time.monotonic()
-    print(f"# CoG shift on rough ground: stick ({sx:g}, {sy:g}), period {args.period:g} s, {args.seconds:g} s per "
-          f"run, {args.seeds} terrains per row, shift off | on")
+    print(f"# CoG shift, {args.world} world, r = {args.radius * 1000:g} mm: stick ({sx:g}, {sy:g}), period "
+          f"{args.period:g} s, {args.seconds:g} s per run, {args.seeds} terrains per row, shift off | on")
     print()
     print("| bumps | payload | tipping events | tilt max, median (deg) | margin min, median (mm) | rear edge nearest | "
           "pairs better/worse/same: tips, tilt (>0.5 deg), margin (>1 mm) |")
@@ -84,8 +92,8 @@ def main() -> int:
         for height in heights:
             for payload in payloads:
                 futures = {
-                    (seed, policy): pool.submit(run, height, payload, seed, policy, args.period, (sx, sy),
-                                                args.seconds)
+                    (seed, policy): pool.submit(run, args.world, args.radius, height, payload, seed, policy,
+                                                args.period, (sx, sy), args.seconds)
                     for seed in range(args.seeds) for policy in ("off", "on")
                 }
                 off = [futures[(s, "off")].result() for s in range(args.seeds)]
@@ -96,12 +104,14 @@ def main() -> int:
                 rear = f"{statistics.median(r[3] for r in off):.0%} / {statistics.median(r[3] for r in on):.0%}"
                 pairs = ", ".join((_pairs(off, on, 0, True, 0), _pairs(off, on, 1, True, 0.5),
                                    _pairs(off, on, 2, False, 1.0)))
-                print(f"| {height * 1000:.0f} mm | {payload * 1000:.0f} g | {tips} | {tilt} | {margin} | {rear} | "
+                bumps = f"{height * 1000:.0f} mm" if args.world == "rough" else "flat"
+                print(f"| {bumps} | {payload * 1000:.0f} g | {tips} | {tilt} | {margin} | {rear} | "
                       f"{pairs} |", flush=True)
     print()
     print(f"{time.monotonic() - started:.0f} s; reproduce: MUJOCO_GL=egl .venv/bin/python bench/sim_cog_rough.py "
-          f"--seeds {args.seeds} --heights {args.heights} --payloads {args.payloads} --period {args.period:g} "
-          f"--stick {args.stick} --seconds {args.seconds:g} --jobs {args.jobs}")
+          f"--world {args.world} --radius {args.radius:g} --seeds {args.seeds} --heights {args.heights} "
+          f"--payloads {args.payloads} --period {args.period:g} --stick {args.stick} --seconds {args.seconds:g} "
+          f"--jobs {args.jobs}")
     return 0
 
 

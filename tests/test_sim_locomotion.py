@@ -138,7 +138,9 @@ def test_cog_shift_moves_the_centre_of_mass_forward_during_a_fast_crawl() -> Non
 
 @pytest.mark.xfail(strict=True, reason=(
     "not reproduced: with and without the CoG shift a fast crawl (1.5 s period) has the same 23 deg peak tilt, no "
-    "tipping events, and a 1-2 mm smaller static margin with the shift; nothing tips; see docs/simulation.md"))
+    "tipping events, and a 1-2 mm smaller static margin with the shift; nothing tips, flat, on slopes or over rough "
+    "ground (bench/sim_cog_rough.py: 0 tips in 72 runs); the side edges of the support triangle set the margin "
+    "and the shift moves the CoM towards its apex; see docs/simulation.md"))
 def test_fast_crawl_is_more_stable_with_the_cog_shift() -> None:
     off = _trial(1.5, 1.0, 1.0, GaitCommand(sigma_y=0.12, cog_shift="off"), seconds=10.0)
     on = _trial(1.5, 1.0, 1.0, GaitCommand(sigma_y=0.12, cog_shift="on"), seconds=10.0)
