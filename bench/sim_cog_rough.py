@@ -13,6 +13,7 @@ and medians, and how many pairs the shift made better, worse or left alone.
     MUJOCO_GL=egl .venv/bin/python bench/sim_cog_rough.py                          # 8 terrains, 30 and 60 mm
     MUJOCO_GL=egl .venv/bin/python bench/sim_cog_rough.py --seeds 4 --heights 0.06 --payloads 0,0.1 --jobs 2
     MUJOCO_GL=egl .venv/bin/python bench/sim_cog_rough.py --stick 0.06,0.10         # turning right while moving
+    MUJOCO_GL=egl .venv/bin/python bench/sim_cog_rough.py --stick=-0.06,0.10        # left (= for a leading minus)
     MUJOCO_GL=egl .venv/bin/python bench/sim_cog_rough.py --world carpet --seeds 1 --stick 0,-0.12   # flat, backward
     MUJOCO_GL=egl .venv/bin/python bench/sim_cog_rough.py --world carpet --seeds 1 --radius 0.0055   # no clipping
 
@@ -110,7 +111,7 @@ def main() -> int:
     print()
     print(f"{time.monotonic() - started:.0f} s; reproduce: MUJOCO_GL=egl .venv/bin/python bench/sim_cog_rough.py "
           f"--world {args.world} --radius {args.radius:g} --seeds {args.seeds} --heights {args.heights} "
-          f"--payloads {args.payloads} --period {args.period:g} --stick {args.stick} --seconds {args.seconds:g} "
+          f"--payloads {args.payloads} --period {args.period:g} --stick={args.stick} --seconds {args.seconds:g} "
           f"--jobs {args.jobs}")
     return 0
 
