@@ -11,6 +11,7 @@ the gait core at 50 Hz, one process, one core):
   (should be 1.00) and its overruns.
 
     MUJOCO_GL=egl .venv/bin/python bench/bench_sim.py
+    MUJOCO_GL=egl .venv/bin/python bench/bench_sim.py --world rough   # the heightfield's contacts cost more
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from common.config import RobotConfig
 from common.gait import GaitCommand, GaitCore
 from robot_edge.sim.camera import StereoRenderer
-from robot_edge.sim.config import SimCameraConfig
+from robot_edge.sim.config import WORLD_NAMES, SimCameraConfig, SimConfig
 from robot_edge.sim.simulation import Simulation
 
 
@@ -56,17 +57,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per run (default 10)")
     parser.add_argument("--repeats", type=int, default=3, help="runs per figure (default 3)")
     parser.add_argument("--fps", type=float, default=15.0, help="camera rate, frames per simulated second")
+    parser.add_argument("--world", choices=WORLD_NAMES, default="carpet", help="simulated world (default carpet)")
     args = parser.parse_args(argv)
     robot = RobotConfig()
+    physics = SimConfig(world=args.world)
     import mujoco
 
     print(f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '(unset)')}, MuJoCo {mujoco.__version__}, "
-          f"{args.repeats} runs of {args.seconds:g} s, {os.cpu_count()} cores, "
+          f"world {args.world}, {args.repeats} runs of {args.seconds:g} s, {os.cpu_count()} cores, "
           f"load average {os.getloadavg()[0]:.1f} at start")
 
     rtf = []
     for _ in range(args.repeats):
-        sim = Simulation(robot, threaded=False)
+        sim = Simulation(robot, physics, threaded=False)
         wall, _ = crawl(sim, args.seconds, None, args.fps)
         rtf.append(args.seconds / wall)
     print(f"physics only:            {statistics.median(rtf):6.1f} x real time "
@@ -75,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     cam = SimCameraConfig(fps=args.fps)
     rtf_r, fps_r, render_only = [], [], []
     for _ in range(args.repeats):
-        sim = Simulation(robot, camera=cam, threaded=False)
+        sim = Simulation(robot, physics, camera=cam, threaded=False)
         renderer = StereoRenderer(sim)
         try:
             renderer.merged_bgr()  # first frame uploads textures; not part of the steady state
@@ -94,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"stereo rendering alone:  {statistics.median(render_only):6.1f} stereo frames/s "
           f"({1000 / statistics.median(render_only):.0f} ms per 2 x {cam.width}x{cam.height})")
 
-    sim = Simulation(robot, threaded=True)
+    sim = Simulation(robot, physics, threaded=True)
     sim.set_pressures(sim.rest_pressures)
     t0 = time.monotonic()
     with sim:
@@ -102,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.monotonic() - t0
     print(f"real-time thread:        {sim.time / wall:6.3f} simulated s per wall s, {sim.overruns} overruns")
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
-    print("reproduce: MUJOCO_GL=egl .venv/bin/python bench/bench_sim.py")
+    print(f"reproduce: MUJOCO_GL=egl .venv/bin/python bench/bench_sim.py --world {args.world}")
     return 0
 
 

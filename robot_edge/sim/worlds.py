@@ -118,9 +118,10 @@ def ledge(height: float = 0.25, edge_x: float = 0.16) -> World:
     return World("ledge", _ASSETS, _floor(extra), (0.0, 0.0), height, f"{height * 1000:.0f} mm ledge at x = {edge_x} m")
 
 
-ROUGH_HALF_SIZE: Final = 2.0
-"""m. The rough world's terrain spans x, y in [-2, 2] (beyond it the flat carpet continues at the start level)."""
-ROUGH_GRID: Final = 201
+ROUGH_HALF_SIZE: Final = 1.5
+"""m. The rough world's terrain spans x, y in [-1.5, 1.5] around the spawn point: room for minutes of crawling at
+the robot's 5-50 mm/s, and every sample is a triangle pair the software renderer draws for each camera frame."""
+ROUGH_GRID: Final = 151
 """Heightfield samples per side: a 20 mm grid, fine enough for the 40 mm limbs and the bumps' 80 mm scale."""
 ROUGH_FLAT_RADIUS: Final = (0.15, 0.40)
 """m. The terrain is flat at the start level within the first radius of the spawn point and reaches its full
@@ -152,8 +153,8 @@ def rough_elevation(height: float, seed: int, correlation: float = 0.08) -> np.n
 def rough(height: float = 0.03, seed: int = 0) -> World:
     """Uneven carpet: smooth random bumps ``height`` m peak to peak, about 80 mm across (Sec. IV-D).
 
-    A MuJoCo heightfield over 4 m x 4 m centred on the spawn point, flat where the robot starts. The flat
-    carpet plane lies just under the terrain's lowest point, so beyond the terrain's edge (2 m out) the floor
+    A MuJoCo heightfield over 3 m x 3 m centred on the spawn point, flat where the robot starts. The flat
+    carpet plane lies just under the terrain's lowest point, so beyond the terrain's edge (1.5 m out) the floor
     steps down by about ``height / 2``.
     """
     if not (math.isfinite(height) and 0.0 < height <= 0.2):
