@@ -5,7 +5,8 @@ Sec. IV-D: "uneven ground conditions may cause the robot to become unstable", an
 smooth random bumps about 80 mm across) for ``--seconds`` of simulated time per run, each terrain seed with the
 shift off and on (the same terrain, start and stick, so every pair differs only in the shift), for every bump
 height and camera payload asked for. Per run it measures what robot_edge/sim/locomotion.py measures: tipping
-events (Limb1's axis more than 30 degrees from the vertical), the largest tilt, and the smallest static margin
+events (Limb1's axis more than 30 degrees from the vertical), the largest tilt and how much of it is a lean
+forward or backward (pitch; the rest is roll, to the sides), and the smallest static margin
 (CoM over the taped tips touching the ground, while three touch) and how often the support edge nearest to the
 CoM is the rear one (only then can moving the CoM forward raise the margin); per condition it prints their totals
 and medians, and how many pairs the shift made better, worse or left alone.
@@ -40,9 +41,9 @@ from robot_edge.sim.config import SimConfig
 from robot_edge.sim.locomotion import run_gait
 from robot_edge.sim.simulation import Simulation
 
-Run = tuple[int, float, float, float]
+Run = tuple[int, float, float, float, float]
 """(tipping events, largest tilt in degrees, smallest static margin in mm, share of samples in which the support
-edge nearest to the CoM is the rear one)."""
+edge nearest to the CoM is the rear one, largest forward or backward lean in degrees)."""
 
 
 def run(world: str, radius: float, height: float, payload: float, seed: int, policy: str, period: float,
@@ -51,7 +52,8 @@ def run(world: str, radius: float, height: float, payload: float, seed: int, pol
                      SimConfig(world=world, terrain_height=height, terrain_seed=seed, payload_mass=payload),
                      threaded=False)
     t = run_gait(sim, GaitCommand(sigma_x=stick[0], sigma_y=stick[1], cog_shift=policy), seconds)
-    return t.tipping_events, math.degrees(t.max_tilt), t.min_margin * 1000.0, t.rear_edge_fraction
+    return (t.tipping_events, math.degrees(t.max_tilt), t.min_margin * 1000.0, t.rear_edge_fraction,
+            math.degrees(t.max_pitch))
 
 
 def _pairs(off: list[Run], on: list[Run], index: int, better_if_lower: bool, tie: float) -> str:
@@ -80,15 +82,17 @@ def main() -> int:
     parser.add_argument("--jobs", type=int, default=2, help="worker processes")
     args = parser.parse_args()
     heights = [float(h) for h in args.heights.split(",")]
+    if args.world != "rough":
+        heights = heights[:1]  # a flat world has no bumps to vary
     payloads = [float(p) for p in args.payloads.split(",")]
     sx, sy = (float(v) for v in args.stick.split(","))
     started = time.monotonic()
     print(f"# CoG shift, {args.world} world, r = {args.radius * 1000:g} mm: stick ({sx:g}, {sy:g}), period "
           f"{args.period:g} s, {args.seconds:g} s per run, {args.seeds} terrains per row, shift off | on")
     print()
-    print("| bumps | payload | tipping events | tilt max, median (deg) | margin min, median (mm) | rear edge nearest | "
-          "pairs better/worse/same: tips, tilt (>0.5 deg), margin (>1 mm) |")
-    print("| ---: | ---: | --- | --- | --- | --- | --- |")
+    print("| bumps | payload | tipping events | tilt max, median (deg) | of it pitch (deg) | margin min, median (mm) | "
+          "rear edge nearest | pairs better/worse/same: tips, tilt (>0.5 deg), margin (>1 mm) |")
+    print("| ---: | ---: | --- | --- | --- | --- | --- | --- |")
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         for height in heights:
             for payload in payloads:
@@ -101,12 +105,13 @@ def main() -> int:
                 on = [futures[(s, "on")].result() for s in range(args.seeds)]
                 tips = f"{sum(r[0] for r in off)} / {sum(r[0] for r in on)}"
                 tilt = f"{statistics.median(r[1] for r in off):.1f} / {statistics.median(r[1] for r in on):.1f}"
+                pitch = f"{statistics.median(r[4] for r in off):.1f} / {statistics.median(r[4] for r in on):.1f}"
                 margin = f"{statistics.median(r[2] for r in off):.1f} / {statistics.median(r[2] for r in on):.1f}"
                 rear = f"{statistics.median(r[3] for r in off):.0%} / {statistics.median(r[3] for r in on):.0%}"
                 pairs = ", ".join((_pairs(off, on, 0, True, 0), _pairs(off, on, 1, True, 0.5),
                                    _pairs(off, on, 2, False, 1.0)))
                 bumps = f"{height * 1000:.0f} mm" if args.world == "rough" else "flat"
-                print(f"| {bumps} | {payload * 1000:.0f} g | {tips} | {tilt} | {margin} | {rear} | "
+                print(f"| {bumps} | {payload * 1000:.0f} g | {tips} | {tilt} | {pitch} | {margin} | {rear} | "
                       f"{pairs} |", flush=True)
     print()
     print(f"{time.monotonic() - started:.0f} s; reproduce: MUJOCO_GL=egl .venv/bin/python bench/sim_cog_rough.py "

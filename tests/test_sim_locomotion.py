@@ -45,6 +45,10 @@ def test_forward_stick_crawls_forward_with_little_heading_change(period: float, 
     assert abs(t.heading_change) < math.radians(25.0), t.summary()
     assert abs(t.lateral) < 0.5 * t.forward, t.summary()
     assert t.tipping_events == 0 and t.final_upright > 0.9
+    # The body's tilt is a roll to the sides (the tip circles against the tripod), not a pitch: nothing for a
+    # forward CoG shift to counter (docs/simulation.md). Each lean is a component of the tilt.
+    assert t.max_pitch <= t.max_tilt + 1e-12 and t.max_roll <= t.max_tilt + 1e-12
+    assert t.max_pitch < 0.3 * t.max_roll, t.summary()
     # The rear limbs' taped end caps leave the floor in the swing (about a third of the time at these points:
     # the body rolls onto the curled-up limb, which then touches with its shell, docs/simulation.md); the
     # straight front limb stays on its tape.

@@ -61,6 +61,11 @@ class Trial:
     """rad. Largest angle of the role Limb1's axis (the limb on top) from the world vertical."""
     mean_tilt: float = 0.0
     """rad. Mean angle of Limb1's axis from the vertical."""
+    max_pitch: float = 0.0
+    """rad. Largest lean of Limb1's axis forward or backward (its angle from the vertical in the plane of the
+    heading): the tilt a torque from the rear limbs' ground reactions would show (Sec. IV-D)."""
+    max_roll: float = 0.0
+    """rad. Largest lean of Limb1's axis to either side (in the vertical plane across the heading)."""
     tipping_events: int = 0
     """Times the tilt rose above TIP_THRESHOLD_DEG (with 5 degrees of hysteresis)."""
     min_margin: float = math.inf
@@ -145,6 +150,7 @@ def run_gait(
     prev_heading = heading0
     unwrapped = 0.0
     tilts: list[float] = []
+    pitch = roll = 0.0
     margins: list[float] = []
     edges: list[tuple[float, float]] = []  # (margin, direction of the nearest edge's normal) while inside
     lifted = np.zeros(LIMB_COUNT)
@@ -163,8 +169,14 @@ def run_gait(
         dpsi = (now - prev_heading + math.pi) % (2.0 * math.pi) - math.pi
         unwrapped += dpsi
         prev_heading = now
-        tilt = math.acos(max(-1.0, min(1.0, float(role(pose)[2, 2]))))
+        r = role(pose)
+        tilt = math.acos(max(-1.0, min(1.0, float(r[2, 2]))))
         tilts.append(tilt)
+        up = r[:, 2]  # Limb1's axis in the world; its lean along and across the heading
+        along = math.cos(now) * up[0] + math.sin(now) * up[1]
+        across = -math.sin(now) * up[0] + math.cos(now) * up[1]
+        pitch = max(pitch, abs(math.atan2(along, up[2])))
+        roll = max(roll, abs(math.atan2(across, up[2])))
         if not tipped and tilt > threshold:
             tipping += 1
             tipped = True
@@ -196,6 +208,8 @@ def run_gait(
         lateral=float(-s * delta[0] + c * delta[1]),
         heading_change=unwrapped,
         max_tilt=max(tilts) if tilts else 0.0,
+        max_pitch=pitch,
+        max_roll=roll,
         mean_tilt=float(np.mean(tilts)) if tilts else 0.0,
         tipping_events=tipping,
         min_margin=min(margins) if margins else math.inf,
