@@ -58,13 +58,15 @@ class World:
     description: str
 
 
-def _floor(extra: str = "") -> str:
+def _floor(extra: str = "", z: float = 0.0) -> str:
+    """Lights, the carpet plane at height ``z`` (m) and ``extra`` geoms."""
     return (
         '    <light name="sun" pos="0 0 4" dir="0.2 0.1 -1" directional="true" diffuse="0.8 0.8 0.8" '
         'castshadow="false"/>\n'
         '    <light name="fill" pos="0 0 3" dir="0 0 -1" directional="true" diffuse="0.3 0.3 0.3" '
         'castshadow="false"/>\n'
-        f'    <geom name="floor" type="plane" size="20 20 0.1" material="carpet" {ENV_COLLISION}/>\n' + extra
+        f'    <geom name="floor" type="plane" size="20 20 0.1" pos="0 0 {z:.6f}" material="carpet" {ENV_COLLISION}/>\n'
+        + extra
     )
 
 
@@ -162,9 +164,9 @@ def rough(height: float = 0.03, seed: int = 0) -> World:
     z = rough_elevation(height, seed)
     low = float(z.min())
     span = float(z.max()) - low
-    # MuJoCo scales the (normalised) samples to [0, size_z] and lifts them by the geom's z; size_z = span and
-    # pos z = low put every sample back at its height relative to the start level.
-    # (the elevation attribute lists its rows from +Y to -Y, hence the flip)
+    # MuJoCo scales the (normalised) samples to [0, size_z] and lifts them by the geom's z: size_z = span and
+    # pos z = low put every sample back at its height relative to the start level. The elevation attribute
+    # lists its rows from +Y to -Y, hence the flip.
     samples = " ".join(f"{v:.5f}" for v in np.flipud((z - low) / span).ravel())
     half = ROUGH_HALF_SIZE
     assets = _ASSETS + (
@@ -175,8 +177,7 @@ def rough(height: float = 0.03, seed: int = 0) -> World:
         f'    <geom name="terrain" type="hfield" hfield="bumps" pos="0 0 {low:.6f}" material="carpet" '
         f'{ENV_COLLISION}/>\n'
     )
-    floor = _floor(terrain).replace('size="20 20 0.1"', f'size="20 20 0.1" pos="0 0 {low - 0.001:.6f}"')
-    return World("rough", assets, floor, (0.0, 0.0), 0.0,
+    return World("rough", assets, _floor(terrain, z=low - 0.001), (0.0, 0.0), 0.0,
                  f"uneven carpet, bumps {height * 1000:.0f} mm peak to peak (seed {seed})")
 
 
