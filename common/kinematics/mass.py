@@ -173,6 +173,16 @@ def _segment_distance(points: FloatArray, a: FloatArray, b: FloatArray) -> Float
     return distance
 
 
+def _edge_lines(pts: FloatArray, poly: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """For a polygon (k, 2) anti-clockwise: its edge vectors (k, 2), their lengths (k,), and the signed distance
+    of every point (..., 2) to every edge's line (..., k), positive on the edge's left (inside)."""
+    edges = np.roll(poly, -1, axis=0) - poly
+    lengths = np.linalg.norm(edges, axis=-1)
+    rel = pts[..., None, :] - poly  # (..., k, 2)
+    signed = (edges[:, 0] * rel[..., 1] - edges[:, 1] * rel[..., 0]) / lengths
+    return edges, lengths, signed
+
+
 def stability_margin(points_xy: ArrayLike, polygon: ArrayLike) -> FloatArray:
     """Signed distance (m) from ground-plane points ``(..., 2)`` to the edge of a support polygon.
 
@@ -193,11 +203,7 @@ def stability_margin(points_xy: ArrayLike, polygon: ArrayLike) -> FloatArray:
         on_segment: FloatArray = -_segment_distance(pts, poly[0], poly[1])
         return on_segment
     starts, ends = poly, np.roll(poly, -1, axis=0)
-    edges = ends - starts  # (k, 2)
-    lengths = np.linalg.norm(edges, axis=-1)
-    rel = pts[..., None, :] - starts  # (..., k, 2)
-    # signed distance to each edge's line, positive on its left (inside, for an anti-clockwise polygon)
-    signed = (edges[:, 0] * rel[..., 1] - edges[:, 1] * rel[..., 0]) / lengths
+    _, _, signed = _edge_lines(pts, poly)
     inside = np.min(signed, axis=-1)
     to_edges = np.stack([_segment_distance(pts, a, b) for a, b in zip(starts, ends, strict=True)], axis=-1)
     margin: FloatArray = np.where(inside >= 0.0, inside, -np.min(to_edges, axis=-1))
@@ -216,10 +222,7 @@ def nearest_edge_normal(point_xy: ArrayLike, polygon: ArrayLike) -> FloatArray:
     if pt.shape != (2,) or len(poly) < 3:
         raise ValueError(f"nearest_edge_normal: expected one point (2,) and a polygon of >= 3 vertices, got "
                          f"{pt.shape} and {len(poly)}")
-    edges = np.roll(poly, -1, axis=0) - poly
-    lengths = np.linalg.norm(edges, axis=-1)
-    rel = pt - poly
-    signed = (edges[:, 0] * rel[:, 1] - edges[:, 1] * rel[:, 0]) / lengths
+    edges, lengths, signed = _edge_lines(pt, poly)
     if signed.min() < 0.0:
         raise ValueError("nearest_edge_normal: the point is outside the polygon")
     k = int(np.argmin(signed))
