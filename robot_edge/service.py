@@ -47,7 +47,7 @@ import sys
 import threading
 from collections.abc import Callable
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -67,7 +67,10 @@ from robot_edge.pacing import set_process_realtime
 from robot_edge.regulators.base import RegulatorDriver, RegulatorError
 from robot_edge.regulators.factory import open_regulator
 from robot_edge.safety import RejectCounters, SequenceGate
-from robot_edge.transport import EdgeTransport, RecordTap, StatePublisher
+from robot_edge.transport import EdgeTransport, StatePublisher
+
+if TYPE_CHECKING:  # imported lazily at run time: recording needs the `record` extra's packages
+    from robot_edge.recording import Recorder
 
 log = logging.getLogger("tetra.edge")
 
@@ -118,7 +121,7 @@ class EdgeService:
 
     def __init__(
         self, config: EdgeConfig, *, driver: RegulatorDriver | None = None, stop_event: threading.Event | None = None,
-        recorder: RecordTap | None = None,
+        recorder: Recorder | None = None,
     ) -> None:
         self.config = config
         self.recorder = recorder
@@ -165,9 +168,8 @@ class EdgeService:
                 raise RegulatorError(f"writing rest pressures at start-up failed: {self.loop.errors.items[-1]}")
             self.transport = EdgeTransport(cfg, inbox, info_reply=self._info(), config_reply=self._config_reply(),
                                            recorder=self.recorder)
-            step_aside = getattr(self.recorder, "step_aside_for", None)
-            if callable(step_aside):  # the recorder's writer keeps off the GIL when a control tick is due
-                step_aside(self.loop.pacer.next_deadline)
+            if self.recorder is not None:  # the recorder's writer keeps off the GIL when a control tick is due
+                self.recorder.step_aside_for(self.loop.pacer.next_deadline)
             self.transport.open()
             self._start_ground_truth()
             self._start_vision()
