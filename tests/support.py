@@ -1,11 +1,13 @@
-"""Helpers shared by the tests: free ports, Zenoh peers that stay on 127.0.0.1, polling waits."""
+"""Helpers shared by the tests: free ports, Zenoh peers and edge configurations that stay on 127.0.0.1, polling
+waits."""
 
 from __future__ import annotations
 
 import json
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import Any
 
 
@@ -29,6 +31,21 @@ def loopback_peer_config(*, listen: int | None = None, connect: int | None = Non
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
     return conf
+
+
+def write_loopback_edge_config(path: Path, robot_id: str, port: int, *, edge: Mapping[str, float],
+                               regulator: Mapping[str, object]) -> Path:
+    """Write an edge TOML to ``path``: ``[edge]`` and ``[regulator]`` from the mappings, Zenoh listening on
+    127.0.0.1:``port`` with scouting off."""
+
+    def value(v: object) -> str:
+        return json.dumps(v)  # numbers and strings are written the same in TOML
+
+    lines = [f"robot_id = {value(robot_id)}", "[edge]", *(f"{k} = {value(v)}" for k, v in edge.items()),
+             "[zenoh]", f'listen = ["tcp/127.0.0.1:{port}"]', "multicast_scouting = false",
+             "gossip_scouting = false", "[regulator]", *(f"{k} = {value(v)}" for k, v in regulator.items())]
+    path.write_text("\n".join(lines) + "\n")
+    return path
 
 
 def wait_for(condition: Callable[[], object], timeout: float = 20.0, *, interval: float = 0.01) -> bool:

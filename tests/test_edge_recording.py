@@ -32,7 +32,7 @@ from robot_edge.recording import (
     RecordingSummary,
     read_recording,
 )
-from tests.support import wait_for
+from tests.support import wait_for, write_loopback_edge_config
 from tests.test_recording import free_port, loopback_config, map_payload, sim_pose_payload
 
 
@@ -70,20 +70,9 @@ def test_tetra_edge_record_in_process_records_exactly_what_the_edge_sent_and_rec
 
     robot = "taprec"
     port = free_port()
-    config = tmp_path / "edge.toml"
-    config.write_text(f'''robot_id = "{robot}"
-[edge]
-control_rate = 100.0
-state_rate = 100.0
-watchdog = 0.3
-[zenoh]
-listen = ["tcp/127.0.0.1:{port}"]
-multicast_scouting = false
-gossip_scouting = false
-[regulator]
-driver = "lag"
-tau = 0.0
-''')
+    config = write_loopback_edge_config(tmp_path / "edge.toml", robot, port,
+                                        edge={"control_rate": 100.0, "state_rate": 100.0, "watchdog": 0.3},
+                                        regulator={"driver": "lag", "tau": 0.0})
     path = tmp_path / "edge.mcap"
     states_put: list[bytes] = []
     maps_put: list[bytes] = []

@@ -21,7 +21,7 @@ import zenoh
 from common import keys
 from common.protocol import Intent, encode_intent
 from robot_edge.service import main
-from tests.support import free_port, wait_until
+from tests.support import free_port, wait_until, write_loopback_edge_config
 
 ROOT = Path(__file__).resolve().parents[1]
 REST = [0.5] * 12
@@ -30,14 +30,9 @@ REST = [0.5] * 12
 
 
 def write_config(tmp_path: Path, port: int, robot_id: str = "svc1") -> Path:
-    path = tmp_path / "robot.toml"
-    path.write_text(
-        f'robot_id = "{robot_id}"\n'
-        "[edge]\nwatchdog = 0.2\nlease_timeout = 0.5\n"
-        f'[zenoh]\nlisten = ["tcp/127.0.0.1:{port}"]\nmulticast_scouting = false\ngossip_scouting = false\n'
-        '[regulator]\ndriver = "dry-run"\npath = "commands.csv"\nflush_every = 1\n'
-    )
-    return path
+    return write_loopback_edge_config(tmp_path / "robot.toml", robot_id, port,
+                                      edge={"watchdog": 0.2, "lease_timeout": 0.5},
+                                      regulator={"driver": "dry-run", "path": "commands.csv", "flush_every": 1})
 
 
 def rows(path: Path) -> list[list[float]]:

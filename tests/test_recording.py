@@ -37,7 +37,7 @@ from robot_edge.recording import (
     read_recording,
     restore_payload,
 )
-from tests.support import free_port, wait_for
+from tests.support import free_port, wait_for, write_loopback_edge_config
 
 ROBOT = "rec1"
 
@@ -768,18 +768,8 @@ def test_tetra_edge_record_option_writes_a_complete_file(tmp_path: Path) -> None
     import sys
 
     port = free_port()
-    config = tmp_path / "edge.toml"
-    config.write_text(f'''robot_id = "clirec"
-[edge]
-control_rate = 100.0
-state_rate = 20.0
-[zenoh]
-listen = ["tcp/127.0.0.1:{port}"]
-multicast_scouting = false
-gossip_scouting = false
-[regulator]
-driver = "lag"
-''')
+    config = write_loopback_edge_config(tmp_path / "edge.toml", "clirec", port,
+                                        edge={"control_rate": 100.0, "state_rate": 20.0}, regulator={"driver": "lag"})
     path = tmp_path / "edge.mcap"
     root = Path(__file__).resolve().parents[1]
     proc = subprocess.Popen([sys.executable, "-m", "tetra.cli", "edge", "--config", str(config), "--record", str(path)],
