@@ -186,8 +186,13 @@ class FloorPose:
         n = np.asarray(self.normal, float)
         f = np.asarray(self.forward, float)
         f = f - (f @ n) * n
-        f /= np.linalg.norm(f)
-        return n, f, np.cross(n, f)
+        f /= math.sqrt(float(f @ f))
+        return n, f, _cross(n, f)
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """a x b of two 3-vectors (np.cross costs tens of microseconds per call, once per map)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def _tip_to_camera(mount: CameraMount) -> tuple[FloatArray, FloatArray]:
@@ -195,7 +200,7 @@ def _tip_to_camera(mount: CameraMount) -> tuple[FloatArray, FloatArray]:
     t = mount.tilt_rad
     forward = np.array([math.cos(t), 0.0, -math.sin(t)])
     up = np.array([math.sin(t), 0.0, math.cos(t)])
-    right = np.cross(forward, up)  # the tip frame's -Y when not tilted
+    right = _cross(forward, up)  # the tip frame's -Y when not tilted
     rotation = np.column_stack([right, -up, forward])
     return rotation, np.array([0.0, mount.baseline_m / 2.0, mount.height_m])
 
@@ -220,9 +225,9 @@ def camera_pose(
     rotation = tip[:3, :3] @ r_tip_cam  # camera axes in {O_R}
     position = tip[:3, :3] @ p_tip_cam + tip[:3, 3]
     feet = transforms[1:, :3, 3]
-    n = np.asarray(shape.up, float) if shape.up is not None else np.cross(feet[1] - feet[0], feet[2] - feet[0])
-    norm = float(np.linalg.norm(n))
-    if not (norm > 1e-9 and np.all(np.isfinite(n))):
+    n = np.asarray(shape.up, float) if shape.up is not None else _cross(feet[1] - feet[0], feet[2] - feet[0])
+    norm = math.sqrt(float(n @ n))
+    if not (norm > 1e-9 and math.isfinite(norm)):
         return None
     n = n / norm
     if n @ (position - feet.mean(axis=0)) < 0:
@@ -245,7 +250,7 @@ def camera_pose(
 
 def _on_floor(v: FloatArray, n: FloatArray) -> FloatArray:
     p = v - (v @ n) * n
-    norm = float(np.linalg.norm(p))
+    norm = math.sqrt(float(p @ p))
     return p / norm if norm > 1e-9 else np.array([0.0, 0.0, 1.0])
 
 
@@ -388,9 +393,10 @@ def _fit_floor(
         if count > 4000:  # enough for three parameters
             pick = slice(None, None, count // 4000 + 1)
             uu, vv, dd = uu[pick], vv[pick], dd[pick]
-        a = np.column_stack([uu, vv, np.ones_like(uu)]).astype(np.float64)
-        coeffs, *_ = np.linalg.lstsq(a, dd.astype(np.float64), rcond=None)
-        plane = (g.u * np.float32(coeffs[0]) + g.v * np.float32(coeffs[1]) + np.float32(coeffs[2])).astype(np.float32)
+        coeffs = _plane_fit(uu.astype(np.float64), vv.astype(np.float64), dd.astype(np.float64))
+        if coeffs is None:
+            return None
+        plane = g.u * np.float32(coeffs[0]) + g.v * np.float32(coeffs[1]) + np.float32(coeffs[2])
         selected = near & (np.abs(d - plane) < np.float32(1.0))
     assert coeffs is not None
     count = int(np.count_nonzero(selected))
@@ -408,6 +414,22 @@ def _fit_floor(
     pose = FloorPose(normal=(float(normal[0]), float(normal[1]), float(normal[2])), height_m=height,
                      forward=prior.forward, travel=prior.travel)  # fmt: skip
     return pose, count
+
+
+def _plane_fit(u: FloatArray, v: FloatArray, d: FloatArray) -> FloatArray | None:
+    """Least-squares (a, b, c) of d = a u + b v + c by the normal equations, in coordinates centred on the
+    pixels' mean (well conditioned); None when the pixels lie on a line. (An SVD through np.linalg.lstsq cost
+    ten times more per map.)"""
+    u0, v0 = float(u.mean()), float(v.mean())
+    uc, vc = u - u0, v - v0
+    suu, suv, svv = float(uc @ uc), float(uc @ vc), float(vc @ vc)
+    det = suu * svv - suv * suv
+    if not det > 1e-9 * max(suu * svv, 1e-300):
+        return None
+    sud, svd = float(uc @ d), float(vc @ d)
+    a = (sud * svv - svd * suv) / det
+    b = (svd * suu - sud * suv) / det
+    return np.array([a, b, float(d.mean()) - a * u0 - b * v0])
 
 
 def _objects(
@@ -438,16 +460,16 @@ def _objects(
     for k, s, e in zip(big, starts, ends, strict=True):
         f_, l_, gr, hg = values[:, s:e]
         n = e - s
-        distance = float(np.partition(gr, n // 20)[n // 20])
-        bearing = math.atan2(float(np.median(l_)), float(np.median(f_)))
+        lo_k, mid_k, hi_k = n // 20, n // 2, n - 1 - n // 20  # 5th percentile, (upper) median, 95th
+        distance = float(np.partition(gr, lo_k)[lo_k])
+        bearing = math.atan2(float(np.partition(l_, mid_k)[mid_k]), float(np.partition(f_, mid_k)[mid_k]))
         c, sn = math.cos(bearing), math.sin(bearing)
-        across = np.sort(-sn * f_ + c * l_)
-        lo, hi = across[n // 20], across[n - 1 - n // 20]
+        lo, hi = np.partition(-sn * f_ + c * l_, (lo_k, hi_k))[[lo_k, hi_k]]
         # in the corridor of travel: its lateral extent overlaps the robot's half width, and it lies ahead
-        side_t = np.sort(-t_dir[1] * f_ + t_dir[0] * l_)
-        along_t = t_dir[0] * f_ + t_dir[1] * l_
-        in_corridor = bool(side_t[n // 20] < half and side_t[n - 1 - n // 20] > -half and np.median(along_t) > 0)
-        top = float(np.partition(hg, n - 1 - n // 20)[n - 1 - n // 20])
+        side_lo, side_hi = np.partition(-t_dir[1] * f_ + t_dir[0] * l_, (lo_k, hi_k))[[lo_k, hi_k]]
+        along_t = np.partition(t_dir[0] * f_ + t_dir[1] * l_, mid_k)[mid_k]
+        in_corridor = bool(side_lo < half and side_hi > -half and along_t > 0)
+        top = float(np.partition(hg, hi_k)[hi_k])
         x0, y0 = int(stats[k, cv2.CC_STAT_LEFT]) * STEP, int(stats[k, cv2.CC_STAT_TOP]) * STEP
         x1 = x0 + int(stats[k, cv2.CC_STAT_WIDTH]) * STEP
         y1 = y0 + int(stats[k, cv2.CC_STAT_HEIGHT]) * STEP
