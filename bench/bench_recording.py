@@ -45,8 +45,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from common import mapcodec
+from recording import Recorder, RecordingSummary, open_recording, read_recording
 from robot_edge.config import EdgeConfig
-from robot_edge.recording import Recorder, RecordingSummary, open_recording, read_recording
 from robot_edge.service import EdgeService
 
 ROBOT = "benchrec"
@@ -127,7 +127,7 @@ def map_formats(maps: list[bytes], repeats: int = 300) -> list[tuple[str, float,
 
     import cv2
 
-    from robot_edge.recording import convert, map_header_json
+    from recording import convert, map_header_json
 
     results = []
     t0 = time.perf_counter()

@@ -456,7 +456,7 @@ def main(argv: list[str]) -> int:
         return 2
     recorder = None
     if args.record:
-        from robot_edge.recording import Recorder, RecordingError  # light: mcap is imported on open
+        from recording import Recorder, RecordingError  # light: mcap is imported on open
 
         try:
             recorder = Recorder(args.record, settings.console.robot).open()

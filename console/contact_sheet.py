@@ -131,7 +131,7 @@ def contact_sheet(frames: Sequence[SheetFrame], *, columns: int = 2, max_range: 
 def write_contact_sheet(recording: str | Path, out: str | Path, *, count: int = 12, columns: int = 2,
                         max_range: float = 3.0) -> Path:  # fmt: skip
     """Read ``recording`` (MCAP), pair its images with their maps, and write the sheet to ``out`` (PNG)."""
-    from robot_edge.recording import read_recording
+    from recording import read_recording
 
     messages = []
     start: int | None = None

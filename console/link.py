@@ -177,7 +177,7 @@ class ZenohLink:
         recorder: Any = None,
     ) -> None:
         self.robot_id = keys.check_robot_id(robot_id)
-        # An opened robot_edge.recording.Recorder (--record): moved onto every session this link opens.
+        # An opened recording.writer.Recorder (--record): moved onto every session this link opens.
         self.recorder = recorder
         self.console_id = keys.check_robot_id(console_id)
         self.settings = settings

@@ -14,7 +14,7 @@ Draws, with matplotlib (Agg backend, PNG at 200 dpi, 7 in wide: a two-column fig
 
 Every figure is written even when the recording holds nothing for it (it then says so), so a script that
 collects reports never trips over a missing file. Reading shows a progress bar on long files. The file is
-read with robot_edge/recording.py's crash-tolerant reader (a recording cut off by a crash still reports
+read with recording/reader.py's crash-tolerant reader (a recording cut off by a crash still reports
 up to its last complete chunk); that module imports nothing heavy at start-up.
 """
 
@@ -139,9 +139,9 @@ def _position_from(obj: dict[str, Any]) -> tuple[float, float] | None:
 
 
 def load_run(path: str | Path, *, progress: Any = None) -> RunData:
-    """Read a recording into :class:`RunData` (robot_edge/recording.py's reader: tolerant of cut-off files)."""
+    """Read a recording into :class:`RunData` (recording/reader.py: tolerant of cut-off files)."""
     from common import keys
-    from robot_edge.recording import KIND_RAW, RecordingSummary, read_recording
+    from recording import KIND_RAW, RecordingSummary, read_recording
 
     summary = RecordingSummary()
     run = RunData()
@@ -639,7 +639,7 @@ def main(argv: list[str]) -> int:
                         help="also write a contact sheet: recorded camera frames beside the depth map of each frame")
     args = parser.parse_args(argv)
     try:
-        from robot_edge.recording import Progress, RecordingError
+        from recording import Progress, RecordingError
     except ImportError as exc:
         print(f"tetra report: {exc}", file=sys.stderr)
         return 2

@@ -68,7 +68,7 @@ from robot_edge.transport import EdgeTransport, StatePublisher, zenoh_config
 from robot_edge.vision.floor import ShapeHolder
 
 if TYPE_CHECKING:  # imported lazily at run time: recording needs the `record` extra's packages
-    from robot_edge.recording import Recorder
+    from recording import Recorder
 
 log = logging.getLogger("tetra.edge")
 
@@ -459,7 +459,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--check", action="store_true", help="validate the configuration and exit")
     parser.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     add_set_argument(parser)
-    from robot_edge.recording import add_record_argument  # light: mcap is imported only when recording
+    from recording import add_record_argument  # light: mcap is imported only when recording
 
     add_record_argument(parser)
     return parser
@@ -514,7 +514,7 @@ def serve(args: argparse.Namespace, stop: threading.Event, builder: type[EdgeBui
         return 0  # stopped before anything was opened
     recorder = None
     if args.record:  # docs/recording.md: fed in-process by the transport from the start; never stops the edge
-        from robot_edge.recording import open_recording
+        from recording import open_recording
 
         recorder = open_recording(args.record, config.robot_id,
                                   {"command": f"tetra edge --config {args.config} --record {args.record}"})

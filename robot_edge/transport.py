@@ -26,7 +26,7 @@ Keys come only from :mod:`common.keys`. What the edge declares:
   the thread sleeps on the queue, so it costs nothing between queries).
 
 Recording (``tetra edge --record``, docs/recording.md): with a ``recorder`` (a
-:class:`robot_edge.recording.Recorder`, see :class:`RecordTap`) the transport hands it its own traffic
+:class:`recording.writer.Recorder`, see :class:`RecordTap`) the transport hands it its own traffic
 in-process, instead of the recorder subscribing to ``tetra/<id>/**`` on this session, which would make
 Zenoh deliver every state and map a second time inside the edge: every state, map and ground-truth pose
 right after its put succeeds (the exact bytes, with the publisher's encoding), every intent sample in
@@ -72,7 +72,7 @@ IMAGE_MESSAGE = "application/x-tetra-image"
 
 
 class RecordTap(Protocol):
-    """What the transport hands its traffic to (:class:`robot_edge.recording.Recorder` is one).
+    """What the transport hands its traffic to (:class:`recording.writer.Recorder` is one).
 
     Every method is called from a Zenoh callback or a publishing thread: it must only store and return.
     """

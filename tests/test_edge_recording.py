@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from common import keys, protocol
-from robot_edge.recording import (
+from recording import (
     KIND_INTENT,
     KIND_LIVELINESS,
     KIND_MAP,

@@ -88,7 +88,7 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_a_recording_exports_to_decodable_foxglove_channels(recording: Path, tmp_path: Path) -> None:
-    from robot_edge.recording import RecordingSummary, read_recording
+    from recording import RecordingSummary, read_recording
 
     summary = RecordingSummary()
     out = tmp_path / "scene.mcap"
@@ -119,7 +119,7 @@ def test_a_recording_exports_to_decodable_foxglove_channels(recording: Path, tmp
 
 
 def test_export_refuses_to_overwrite(recording: Path, tmp_path: Path) -> None:
-    from robot_edge.recording import RecordingSummary, read_recording
+    from recording import RecordingSummary, read_recording
 
     out = tmp_path / "scene.mcap"
     out.write_bytes(b"keep me")

@@ -17,8 +17,8 @@ from common import keys
 from common.imagemsg import ImageFeedback, encode_feedback, unpack_image
 from common.mapcodec import Nearest, decode_map, encode_map
 from console.contact_sheet import CAPTION, GAP, pair_frames, pick, write_contact_sheet
-from robot_edge.recording import KIND_IMAGE, KIND_IMAGE_HEADER, Recorder, read_recording
-from robot_edge.replay import Replayer
+from recording import KIND_IMAGE, KIND_IMAGE_HEADER, Recorder, read_recording
+from recording.replay import Replayer
 from tests.support import wait_for
 from tests.test_image_feed import scene
 from tests.test_image_feed_console import camera_picture

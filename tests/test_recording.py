@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from common import keys, mapcodec, protocol
-from robot_edge.recording import (
+from recording import (
     KIND_LIVELINESS,
     KIND_MAP,
     KIND_MAP_HEADER,
@@ -218,7 +218,7 @@ def test_recorder_started_before_the_robot_asks_for_its_info_when_it_appears(tmp
 def test_writer_steps_aside_when_a_control_tick_is_due(tmp_path: Path) -> None:
     """With step_aside_for(pacer.next_deadline) the writer asks before every message and never starts one
     within _STEP_ASIDE of a due tick; a failing deadline source does not stop the recording."""
-    from robot_edge import recording
+    from recording import writer
 
     asked: list[tuple[float, float]] = []  # (time asked, the deadline answered)
     period = 0.002
@@ -244,10 +244,10 @@ def test_writer_steps_aside_when_a_control_tick_is_due(tmp_path: Path) -> None:
         assert recorder.offer(key, payload)
     assert wait_for(lambda: recorder.counters.written == len(messages))
     assert len(asked) >= len(messages)
-    assert any(d - t < recording._STEP_ASIDE for t, d in asked)  # it did meet due ticks on the 500 Hz grid
+    assert any(d - t < writer._STEP_ASIDE for t, d in asked)  # it did meet due ticks on the 500 Hz grid
     # Without stepping aside, about 30 % of the writes (0.6 of every 2 ms) would start that close to a tick;
     # a few may still, if the writer is preempted between its check and the write on a busy machine.
-    close = [t for t in starts if (t // period + 1) * period - t < recording._STEP_ASIDE - 0.0001]
+    close = [t for t in starts if (t // period + 1) * period - t < writer._STEP_ASIDE - 0.0001]
     assert len(close) <= 0.1 * len(starts), f"{len(close)} of {len(starts)} writes started just before a tick"
 
     def broken() -> float:
@@ -543,7 +543,7 @@ def test_a_killed_recorder_process_leaves_a_readable_file(tmp_path: Path) -> Non
 import sys, time
 sys.path.insert(0, {str(Path(__file__).resolve().parents[1])!r})
 from tests.test_recording import session_messages
-from robot_edge.recording import Recorder
+from recording import Recorder
 messages = session_messages(seconds=1.0)
 r = Recorder({str(path)!r}, {ROBOT!r}, flush_interval=0.05).open()
 for _, k, p in messages:
@@ -600,7 +600,7 @@ def test_empty_recording_is_a_valid_file(tmp_path: Path) -> None:
 
 
 def test_record_cli_records_until_duration(tmp_path: Path) -> None:
-    from robot_edge.recording import main
+    from recording.cli import main
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     path = tmp_path / "cli.mcap"
@@ -635,8 +635,8 @@ def test_a_real_edge_driven_over_loopback_is_recorded_through_the_record_hook(tm
     """The edge service in this process, the recorder on its session (the --record hook), a console peer."""
     import zenoh
 
+    from recording import start_recording
     from robot_edge.config import EdgeConfig
-    from robot_edge.recording import start_recording
     from robot_edge.service import EdgeService
 
     robot = "edgerec"
@@ -734,7 +734,7 @@ def test_any_msgpack_map_round_trips_exactly_through_the_recording_format() -> N
 
 
 def test_progress_bar_on_a_terminal_and_in_a_log() -> None:
-    from robot_edge.recording import Progress
+    from recording import Progress
 
     class Tty(io.StringIO):
         def isatty(self) -> bool:

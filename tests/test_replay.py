@@ -11,8 +11,8 @@ from typing import Any
 import pytest
 
 from common import keys, protocol
-from robot_edge.recording import Recorder
-from robot_edge.replay import Replayer, ReplayError, main
+from recording import Recorder
+from recording.replay import Replayer, ReplayError, main
 from tests.support import wait_for
 from tests.test_recording import ROBOT, free_port, loopback_config, session_messages
 

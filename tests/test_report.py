@@ -16,7 +16,7 @@ from scipy.integrate import quad
 
 from common import keys, protocol
 from console.report import FIGURES, _top_from, _yaw_from, load_run, main, summary_figures
-from robot_edge.recording import Recorder
+from recording import Recorder
 from tests.test_recording import ROBOT, session_messages
 from tests.test_replay import record_timed
 

@@ -17,8 +17,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "calibrate": ("robot_edge.vision.calibrate:main", "calibrate the stereo camera from chessboard views"),
     "demo": ("tetra.demo:main", "simulated robot + console over Zenoh on this machine"),
     "router": ("robot_edge.router:main", "run a Zenoh router (Python session in router mode)"),
-    "record": ("robot_edge.recording:main", "record a robot's messages to an MCAP file"),
-    "replay": ("robot_edge.replay:main", "publish a recording on Zenoh at its recorded pace"),
+    "record": ("recording.cli:main", "record a robot's messages to an MCAP file"),
+    "replay": ("recording.replay:main", "publish a recording on Zenoh at its recorded pace"),
     "report": ("console.report:main", "draw figures from a recording"),
     "foxglove": ("viewer.bridge:main", "serve a robot's live streams to Foxglove (WebSocket, localhost)"),
 }

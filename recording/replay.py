@@ -1,7 +1,7 @@
 """``tetra replay run.mcap``: publish a recording on Zenoh at its recorded pace, so a console can watch it.
 
 Every recorded message is published again on its own key with its exact wire bytes
-(robot_edge/recording.py restores them), at the recorded pace divided by ``--speed`` (or as fast as
+(recording/format.py restores them), at the recorded pace divided by ``--speed`` (or as fast as
 possible with ``--unpaced``), from ``--start`` seconds into the recording to ``--end``. While it runs, the
 replay holds the robot's liveliness token and answers the info and config queries with the recorded
 replies, so a console cannot tell it from the live robot. Paced, publishers use the edge's quality of
@@ -31,19 +31,9 @@ from typing import Any
 import msgpack
 
 from common import keys
-from robot_edge.recording import (
-    KIND_IMAGE,
-    KIND_INTENT,
-    KIND_MAP,
-    KIND_STATE,
-    Progress,
-    RecordedMessage,
-    RecordingError,
-    RecordingSummary,
-    add_zenoh_arguments,
-    read_recording,
-    zenoh_config,
-)
+from recording.cli import Progress, add_zenoh_arguments, zenoh_config
+from recording.format import KIND_IMAGE, KIND_INTENT, KIND_MAP, KIND_STATE, RecordingError
+from recording.reader import RecordedMessage, RecordingSummary, read_recording
 
 log = logging.getLogger("tetra.replay")
 
