@@ -65,9 +65,9 @@ LIMB_COUNT: Final = 4
 PRESSURE_LIMIT: Final = 10.0
 """bar. No pressure on the wire is above this (the supply is 10 bar, Sec. VI-A)."""
 MAX_TEXT: Final = 300
+"""Longest free-text string (errors, notices) in characters."""
 CONTROLLERS: Final = ("yaw_rate", "roll")
 """The edge's closed-loop controllers a state may name in ``gait.controllers`` (robot_edge.steering)."""
-"""Longest free-text string (errors, notices) in characters."""
 MAX_ERRORS: Final = 16
 """Most error strings one state carries (the newest ones)."""
 MAX_STATUS_ITEMS: Final = 32

@@ -12,6 +12,8 @@ Layout of the file (deploy/robot.example.toml is the paper's rig, deploy/robot.s
     [vision]           # robot_edge.vision.config.VisionConfig
     [image]            # robot_edge.vision.image_config.ImageFeedConfig: the camera feed
     [sim]              # robot_edge.sim.config.SimConfig: the simulated robot's physics
+    [imu]              # robot_edge.imu.config: one section per driver; absent or driver = "none": no IMU
+    [steering]         # robot_edge.steering.SteeringConfig: the closed-loop controllers (need an [imu])
 
 Every table is a typed :class:`common.config.Section` and the whole file is read in one pass
 (:func:`common.config.decode`): a bad value raises :class:`common.config.ConfigError` naming the key, its value
@@ -44,8 +46,10 @@ from common.config import (
 )
 from kit.zenoh import ZenohSettings, resolve_path
 from robot_edge.camera.config import CameraConfig, NoCameraConfig
+from robot_edge.imu.config import IMU_DRIVERS, ImuConfig, NoImuConfig
 from robot_edge.regulators.config import REGULATOR_DRIVERS, RegulatorConfig, SimRegulatorConfig
 from robot_edge.sim.config import SimConfig
+from robot_edge.steering import SteeringConfig
 from robot_edge.vision.config import VisionConfig
 from robot_edge.vision.image_config import ImageFeedConfig
 
@@ -131,6 +135,10 @@ class EdgeConfig(Section, frozen=True):
     """The [image] table: the camera feed's rate, quality and adaptation (its own checks, unknown keys refused)."""
     sim: SimConfig = msgspec.field(default_factory=SimConfig)
     """The simulated robot's physics (used by the "sim" regulator and camera drivers)."""
+    imu: ImuConfig | None = None
+    """The [imu] table, or None to run without an IMU (the closed-loop controllers cannot run)."""
+    steering: SteeringConfig = msgspec.field(default_factory=SteeringConfig)
+    """The [steering] table: the closed-loop controllers (off by default: the paper's open-loop gaits)."""
     source: Path | None = None
     """The file this was loaded from (relative paths in driver tables are relative to its folder); not a key."""
 
@@ -140,6 +148,11 @@ class EdgeConfig(Section, frozen=True):
             keys.check_robot_id(self.robot_id)
         except ValueError as exc:
             raise ConfigError(f"robot_id = {self.robot_id!r}: {exc}") from None
+        if self.imu is None and self.steering.configured:
+            raise ConfigError(
+                f"steering.{self.steering.configured[0]} = true needs an IMU: add an [imu] table "
+                f"(driver = {' or '.join(repr(d) for d in IMU_DRIVERS)}) or switch the controller off"
+            )
 
     @property
     def regulator_driver(self) -> str:
@@ -150,6 +163,11 @@ class EdgeConfig(Section, frozen=True):
     def camera_driver(self) -> str | None:
         """The camera driver's name, or None without a camera."""
         return None if self.camera is None else str(type(self.camera).__struct_config__.tag)
+
+    @property
+    def imu_driver(self) -> str | None:
+        """The IMU driver's name, or None without an IMU."""
+        return None if self.imu is None else self.imu.driver
 
     @property
     def base_dir(self) -> Path | None:
@@ -171,7 +189,8 @@ class EdgeConfig(Section, frozen=True):
             raise ConfigError(unknown_key(unknown[0], known))
         document: dict[str, Any] = {k: v for k, v in data.items() if k not in ROBOT_TABLES}
         document["robot"] = RobotConfig.from_document(data)
-        for table, default_driver in (("regulator", None), ("camera", "opencv")):
+        required = {"regulator": REGULATOR_DRIVERS, "imu": ("none", *IMU_DRIVERS)}
+        for table, default_driver in (("regulator", None), ("camera", "opencv"), ("imu", None)):
             section = data.get(table)
             if section is None:
                 continue
@@ -179,13 +198,14 @@ class EdgeConfig(Section, frozen=True):
                 raise ConfigError(f"[{table}]: expected a table, got {section!r}")
             if "driver" not in section:
                 if default_driver is None:
-                    raise ConfigError(f"{table}.driver: missing; allowed values are {', '.join(REGULATOR_DRIVERS)}")
+                    raise ConfigError(f"{table}.driver: missing; allowed values are {', '.join(required[table])}")
                 section = {**section, "driver": default_driver}
             document[table] = section
-        camera = document.get("camera")
-        if isinstance(camera, Mapping) and camera.get("driver") == "none":
-            decode(NoCameraConfig, camera)  # no other key
-            del document["camera"]
+        for table, none_section in (("camera", NoCameraConfig), ("imu", NoImuConfig)):
+            section = document.get(table)
+            if isinstance(section, Mapping) and section.get("driver") == "none":
+                decode(none_section, section)  # no other key
+                del document[table]
         document["source"] = source
         image = ImageFeedConfig.from_mapping(document.pop("image", None))
         return msgspec.structs.replace(decode(cls, document, dec_hook=_robot_hook), image=image)
@@ -215,6 +235,8 @@ class EdgeConfig(Section, frozen=True):
             "estop_slew_rate": e.estop_slew_rate, "stop_timeout": e.stop_timeout,
             "regulator": self.regulator_driver,
             "camera": self.camera_driver,
+            "imu": self.imu_driver,
+            "steering": list(self.steering.configured),
         }
 
 

@@ -6,6 +6,8 @@ with rest pressures written):
 1. load and validate the configuration (a bad key exits with status 2 and a message naming it);
 2. build and connect the regulator driver, then write rest pressures at once (whatever the regulators
    held before, the robot starts relaxed);
+   then the IMU, its reader thread and the closed-loop controllers if ``[imu]`` and ``[steering]`` configure them
+   (an IMU that fails to open is not fatal: open-loop gaits, the reason in the state's errors);
 3. open Zenoh: intent subscriber, console liveliness, state/disparity publishers, queryables, and the
    robot's liveliness token; then the parts the driver adds (``RegulatorDriver.edge_parts``: with the
    simulated robot the ground-truth pose publisher ``tetra/<id>/sim/pose``, DROP, at ``[sim] pose_rate``);
@@ -58,12 +60,15 @@ from kit.process import BackgroundLoop, logging_to_stderr, stop_on_signals
 from kit.zenoh import add_set_argument
 from robot_edge.config import EdgeConfig
 from robot_edge.control_loop import ControlLoop, Inbox
+from robot_edge.imu.base import Imu, ImuError, ImuReader
+from robot_edge.imu.factory import open_imu
 from robot_edge.pacing import set_process_realtime
 from robot_edge.pose import PoseSource
 from robot_edge.regulators.base import EdgePart, RegulatorDriver, RegulatorError
 from robot_edge.regulators.factory import open_regulator
 from robot_edge.safety import RejectCounters, SequenceGate
 from robot_edge.sim.config import SimCameraConfig
+from robot_edge.steering import Steering
 from robot_edge.transport import EdgeTransport, StatePublisher, zenoh_config
 from robot_edge.vision.floor import ShapeHolder
 
@@ -157,6 +162,24 @@ class EdgeBuilder:
         loop.shapes = self.shapes
         return loop
 
+    def imu(self, shared: dict[str, object]) -> Imu | None:
+        """The IMU ``[imu]`` names (not connected), or None without one (robot_edge/imu/)."""
+        return open_imu(self.config.imu, shared)
+
+    def imu_reader(self, imu: Imu, clock: Callable[[], float]) -> ImuReader:
+        """The thread that reads ``imu`` at ``[imu] rate`` and keeps the newest sample for the control loop, stamped
+        on ``clock`` (the control loop's: the sample's age is measured on it)."""
+        assert self.config.imu is not None
+        return ImuReader(imu, self.config.imu.rate, clock=clock)
+
+    def steering(self) -> Steering | None:
+        """The closed-loop controllers ``[steering]`` switches on (robot_edge/steering.py), or None: open loop."""
+        cfg = self.config
+        if not cfg.steering.configured:
+            return None
+        robot = cfg.robot
+        return Steering(cfg.steering, robot.joystick.dead_zone, robot.joystick.sigma_max, robot.gait.period)
+
     def transport(self, inbox: Inbox, *, info_reply: bytes, config_reply: bytes) -> EdgeTransport:
         """The Zenoh side of the edge (not yet open)."""
         return EdgeTransport(self.config, inbox, info_reply=info_reply, config_reply=config_reply,
@@ -197,6 +220,9 @@ class EdgeService:
         self.publisher: StatePublisher | None = None
         self.camera: Any = None
         self.vision: Any = None
+        self.imu: Imu | None = None
+        self.imu_reader: ImuReader | None = None
+        """Reads :attr:`imu` on its own thread for the closed-loop controllers (robot_edge/steering.py)."""
         self.pose_source: PoseSource | None = None
         """Where the state's ``pose`` comes from (the driver's, robot_edge/pose.py), or None."""
         self.parts: list[EdgePart] = []
@@ -229,6 +255,8 @@ class EdgeService:
             down.callback(self._rest_unless_written)  # a start-up that fails before the loop runs
             if not self.loop.write_rest():
                 raise RegulatorError(f"writing rest pressures at start-up failed: {self.loop.errors.items[-1]}")
+            self._start_imu()
+            down.callback(self._stop_imu)
             self.transport = build.transport(inbox, info_reply=self._info(), config_reply=self._config_reply())
             if self.recorder is not None:  # the recorder's writer keeps off the GIL when a control tick is due
                 self.recorder.step_aside_for(self.loop.pacer.next_deadline)
@@ -263,6 +291,38 @@ class EdgeService:
         except BaseException:
             self.stop()
             raise
+
+    def _start_imu(self) -> None:
+        """The IMU, its reader thread and the closed-loop controllers, if configured. An IMU that fails to open is
+        not fatal: the edge runs the open-loop gaits, says why in the state's errors, and ``gait.controllers``
+        stays empty (the controllers never run without a fresh sample)."""
+        assert self.loop is not None
+        try:
+            self.imu = self.builder.imu(self.shared)
+            if self.imu is None:
+                return
+            self.imu.connect()
+        except (ImuError, ImportError, OSError) as exc:
+            self.loop.errors.add(f"imu failed, open loop: {exc}")
+            log.error("running without the IMU (open-loop gaits): %s", exc)
+            self._stop_imu()
+            return
+        self.imu_reader = self.builder.imu_reader(self.imu, self.loop.clock)
+        self.imu_reader.start()
+        self.loop.imu_reader = self.imu_reader
+        self.loop.steering = self.builder.steering()
+        log.info("imu %s at %.0f Hz; closed-loop controllers: %s", self.imu.name, 1.0 / self.imu_reader.interval,
+                 ", ".join(self.config.steering.configured) or "none")
+
+    def _stop_imu(self) -> None:
+        reader, self.imu_reader = self.imu_reader, None
+        imu, self.imu = self.imu, None
+        if self.loop is not None:  # the control thread has stopped (it is torn down first): open loop again
+            self.loop.imu_reader = None
+        if reader is not None:
+            _quietly(reader.stop, "imu reader stop")
+        if imu is not None:
+            _quietly(imu.close, "imu close")
 
     def _start_vision(self) -> None:
         """Camera and vision worker, if configured and installed; never fatal."""

@@ -23,73 +23,55 @@ limited to ``roll_reach``, which moves its mass (and the camera's) back over the
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections import deque
-from collections.abc import Mapping
-from dataclasses import dataclass, replace
-from typing import Any
+from dataclasses import replace
+from typing import Annotated, ClassVar
 
 import numpy as np
 
-from common.config import ConfigError, check_range
+from common.config import Section, between
 from common.gait import GaitCommand
+from common.protocol import CONTROLLERS
 from common.remap import ORIENTATIONS
 from robot_edge.imu.base import ImuSample
 
 _TWO_PI = 2.0 * math.pi
 
 
-@dataclass(frozen=True)
-class SteeringConfig:
+class SteeringConfig(Section, frozen=True):
     """``[steering]``: which closed-loop controllers run (they need an ``[imu]``) and their gains."""
+
+    SECTION: ClassVar[str] = "steering"
 
     yaw_rate: bool = False
     """Yaw-rate tracking and heading hold while crawling."""
     roll: bool = False
     """Roll stabilisation with Limb1."""
-    yaw_rate_max: float = math.radians(2.0)
+    yaw_rate_max: Annotated[float, between(0.0, 2.0, "rad/s", lo_open=True)] = math.radians(2.0)
     """rad/s. Yaw rate commanded at full stick x (the open-loop turning crawl reaches about 2.4 deg/s at period 2 s:
     docs/simulation.md)."""
-    yaw_kp: float = 0.3
-    """m per rad/s. Proportional gain from the yaw-rate error to the trim."""
-    yaw_ki: float = 0.08
-    """m per rad. Integral gain."""
-    heading_gain: float = 0.1
+    yaw_kp: Annotated[float, between(0.0, 10.0, "m s/rad")] = 0.3
+    """m s/rad. Proportional gain from the yaw-rate error to the trim."""
+    yaw_ki: Annotated[float, between(0.0, 10.0, "m/rad")] = 0.08
+    """m/rad. Integral gain."""
+    heading_gain: Annotated[float, between(0.0, 10.0, "1/s")] = 0.1
     """1/s. Heading hold: yaw-rate command per radian of heading error."""
-    trim_max: float = 0.04
+    trim_max: Annotated[float, between(0.0, 0.12, "m")] = 0.04
     """m. Largest trim (each rear radius moves by at most this)."""
-    roll_gain: float = 0.25
-    """m per rad. Limb1's sideways bend per radian of roll."""
-    roll_rate_gain: float = 0.02
-    """m per rad/s. Its bend per rad/s of roll rate (damping)."""
-    roll_reach: float = 0.10
+    roll_gain: Annotated[float, between(0.0, 10.0, "m/rad")] = 0.25
+    """m/rad. Limb1's sideways bend per radian of roll."""
+    roll_rate_gain: Annotated[float, between(0.0, 10.0, "m s/rad")] = 0.02
+    """m s/rad. Its bend per rad/s of roll rate (damping)."""
+    roll_reach: Annotated[float, between(0.0, 0.12, "m")] = 0.10
     """m. Largest sideways bend of Limb1's tip."""
-    max_age: float = 0.1
+    max_age: Annotated[float, between(0.0, 10.0, "s", lo_open=True)] = 0.1
     """s. An IMU sample older than this (edge clock) switches the controllers to open loop until a fresh one."""
 
-    def __post_init__(self) -> None:
-        for key in ("yaw_rate", "roll"):
-            if not isinstance(getattr(self, key), bool):
-                raise ConfigError(f"steering.{key} = {getattr(self, key)!r}: expected true or false")
-        check_range("steering.yaw_rate_max", self.yaw_rate_max, 0.0, 2.0, lo_open=True)
-        check_range("steering.yaw_kp", self.yaw_kp, 0.0, 10.0)
-        check_range("steering.yaw_ki", self.yaw_ki, 0.0, 10.0)
-        check_range("steering.heading_gain", self.heading_gain, 0.0, 10.0)
-        check_range("steering.trim_max", self.trim_max, 0.0, 0.12)
-        check_range("steering.roll_gain", self.roll_gain, 0.0, 10.0)
-        check_range("steering.roll_rate_gain", self.roll_rate_gain, 0.0, 10.0)
-        check_range("steering.roll_reach", self.roll_reach, 0.0, 0.12)
-        check_range("steering.max_age", self.max_age, 0.0, 10.0, lo_open=True)
-
-    @classmethod
-    def from_mapping(cls, data: Mapping[str, Any]) -> SteeringConfig:
-        """From a ``[steering]`` table; an unknown key is an error naming it."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ConfigError(f"unknown key 'steering.{unknown[0]}'; known keys: {', '.join(sorted(known))}")
-        return cls(**data)
+    @property
+    def configured(self) -> tuple[str, ...]:
+        """The controllers switched on, in the state's order ("yaw_rate", "roll")."""
+        return tuple(name for name in CONTROLLERS if getattr(self, name))
 
 
 def _role_rotation(sample: ImuSample, orientation: int) -> np.ndarray:

@@ -12,6 +12,7 @@ import pytest
 from common.config import ConfigError
 from robot_edge.imu.base import Imu, ImuError, ImuReader, ImuSample, make_sample
 from robot_edge.imu.bno055 import Bno055
+from robot_edge.imu.config import SimImuConfig
 from robot_edge.imu.factory import open_imu
 from tests.fakes import fake_bno055
 
@@ -139,7 +140,7 @@ class _Flaky(Imu):
     name = "flaky"
 
     def __init__(self) -> None:
-        super().__init__({}, {})
+        super().__init__(SimImuConfig(), {})  # a driver of its own, on a typed section
         self.fail = False
 
     def connect(self) -> None:

@@ -3,8 +3,9 @@
 An IMU on the hub gives the edge's closed-loop controllers (:mod:`robot_edge.steering`) the body's orientation and
 angular rate. Contract (docs/architecture.md, "Devices"):
 
-- built by :func:`robot_edge.imu.factory.open_imu` as ``driver_class(section, shared)``: its ``[imu]`` table and the
-  edge's shared dict (the simulated IMU reads the simulated robot through it);
+- built by :func:`robot_edge.imu.factory.open_imu` as ``driver_class(section, shared)``: its typed ``[imu]`` section
+  (robot_edge/imu/config.py; a plain table is read as the driver's section, so a bad key is the same ConfigError)
+  and the edge's shared dict (the simulated IMU finds the simulated robot in it);
 - a context manager: ``with imu:`` calls :meth:`Imu.connect` and :meth:`Imu.close`;
 - :meth:`Imu.read` returns the newest :class:`ImuSample` (orientation of the hub in the world, its angular rate in
   the hub frame, specific force) or raises :class:`ImuError`; it may block for one bus transaction, so the edge
@@ -24,12 +25,14 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
+from common.config import decode
 from kit.process import BackgroundLoop
+from robot_edge.imu.config import ImuSection
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
@@ -83,9 +86,13 @@ class Imu(abc.ABC):
 
     name: str = "imu"
     """The driver's name in the configuration."""
+    CONFIG: ClassVar[type[ImuSection]] = ImuSection
+    """The driver's typed ``[imu]`` section (robot_edge/imu/config.py)."""
 
-    def __init__(self, section: Mapping[str, Any], shared: dict[str, object]) -> None:
-        self.section = dict(section)
+    def __init__(self, section: ImuSection | Mapping[str, Any], shared: dict[str, object]) -> None:
+        if not isinstance(section, self.CONFIG):
+            section = decode(self.CONFIG, {**section, "driver": self.name}, where="imu")
+        self.config: ImuSection = section
         self.shared = shared
         self.connected = False
         self.reads = 0

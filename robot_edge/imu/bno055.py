@@ -13,6 +13,8 @@ BST-BNO055-DS000, sections 3 and 4). Keys of the ``[imu]`` table:
   registers apply so the readings are in the hub frame {O_R};
 - ``rate`` (Hz, read by the edge's :class:`robot_edge.imu.base.ImuReader`; the fusion output is 100 Hz).
 
+The keys' types, units and ranges are :class:`robot_edge.imu.config.Bno055Config`'s.
+
 UART protocol (datasheet 4.7): a write is ``AA 00 reg len data...`` answered ``EE status`` (01 = success); a read is
 ``AA 01 reg len`` answered ``BB len data...`` or ``EE status``. Status 07 (bus over-run: the chip was busy) is
 retried, as the datasheet advises. I2C (4.6): plain register reads and writes at ``address``.
@@ -31,8 +33,8 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any, Final, Protocol
 
-from common.config import check_int, check_range
 from robot_edge.imu.base import Imu, ImuError, ImuSample, make_sample
+from robot_edge.imu.config import Bno055Config
 
 CHIP_ID: Final = 0xA0
 REG_CHIP_ID: Final = 0x00
@@ -146,39 +148,20 @@ class I2cBus:
         self.bus.close()
 
 
-_KEYS: Final = {"driver", "rate", "bus", "port", "baudrate", "timeout", "i2c_bus", "address", "mode", "placement"}
-
-
 class Bno055(Imu):
     """A BNO055 on UART or I2C (see the module docstring). ``sleep`` and ``clock`` are injectable for tests."""
 
     name = "bno055"
+    CONFIG = Bno055Config
 
-    def __init__(self, section: Mapping[str, Any], shared: dict[str, object], *,
+    def __init__(self, section: Bno055Config | Mapping[str, Any], shared: dict[str, object], *,
                  sleep: Callable[[float], None] = time.sleep, clock: Callable[[], float] = time.monotonic) -> None:
         super().__init__(section, shared)
-        unknown = sorted(set(section) - _KEYS)
-        if unknown:
-            raise ImuError(f"unknown key 'imu.{unknown[0]}' for the bno055 IMU; known keys: {', '.join(sorted(_KEYS))}")
-        self.bus_kind = section.get("bus", "uart")
-        if self.bus_kind not in ("uart", "i2c"):
-            raise ImuError(f"imu.bus = {self.bus_kind!r}: allowed values are 'uart' and 'i2c'")
-        self.mode = section.get("mode", "imu")
-        if self.mode not in MODES:
-            raise ImuError(f"imu.mode = {self.mode!r}: allowed values are {', '.join(MODES)}")
-        self.placement = section.get("placement", 1)
-        check_int("imu.placement", self.placement, 0, 7)
-        self.port = section.get("port", "/dev/ttyUSB0")
-        if not isinstance(self.port, str) or not self.port:
-            raise ImuError(f"imu.port = {self.port!r}: expected a device path")
-        self.baudrate = section.get("baudrate", 115200)
-        check_int("imu.baudrate", self.baudrate, 1200, 4_000_000)
-        self.timeout = section.get("timeout", 0.05)
-        check_range("imu.timeout", self.timeout, 0.0, 5.0, lo_open=True)
-        self.i2c_bus = section.get("i2c_bus", 1)
-        check_int("imu.i2c_bus", self.i2c_bus, 0, 255)
-        self.address = section.get("address", 0x28)
-        check_int("imu.address", self.address, 0x08, 0x77)
+        cfg = self.config
+        assert isinstance(cfg, Bno055Config)
+        self.bus_kind, self.mode, self.placement = cfg.bus, cfg.mode, cfg.placement
+        self.port, self.baudrate, self.timeout = cfg.port, cfg.baudrate, cfg.timeout
+        self.i2c_bus, self.address = cfg.i2c_bus, cfg.address
         self.sleep = sleep
         self.clock = clock
         self.bus: RegisterBus | None = None

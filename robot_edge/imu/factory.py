@@ -1,7 +1,8 @@
-"""Pick and build the IMU the ``[imu]`` table names, importing its driver (and vendor library) lazily.
+"""Build the IMU a typed ``[imu]`` section names, importing its driver (and vendor library) lazily.
 
-``driver`` in ``[imu]``: ``"sim"`` (:class:`robot_edge.imu.sim.SimImu`, the simulated robot's hub sensors) or
-``"bno055"`` (:class:`robot_edge.imu.bno055.Bno055`, UART via pyserial or I2C via smbus2). No ``[imu]`` table, or
+The sections are robot_edge/imu/config.py's tagged union; each names its driver class (``IMPLEMENTATION``):
+``"sim"`` (:class:`robot_edge.imu.sim.SimImu`, the simulated robot's hub sensors) or ``"bno055"``
+(:class:`robot_edge.imu.bno055.Bno055`, UART via pyserial or I2C via smbus2). No ``[imu]`` table, or
 ``driver = "none"``: no IMU, and the closed-loop controllers stay off (the open-loop gaits of the paper).
 """
 
@@ -11,25 +12,31 @@ import importlib
 from collections.abc import Mapping
 from typing import Any
 
-from common.config import ConfigError
+from common.config import decode
 from robot_edge.imu.base import Imu
-
-DRIVERS: dict[str, str] = {
-    "sim": "robot_edge.imu.sim:SimImu",
-    "bno055": "robot_edge.imu.bno055:Bno055",
-}
+from robot_edge.imu.config import ImuConfig, ImuSection, NoImuConfig
 
 
-def open_imu(section: Mapping[str, Any] | None, shared: dict[str, object]) -> Imu | None:
-    """Build (not connect) the IMU of ``section`` (the ``[imu]`` table), or None when there is none."""
-    if not section:
+def imu_section(table: Mapping[str, Any]) -> ImuSection | None:
+    """An ``[imu]`` table read as its typed section (None for ``driver = "none"``); ConfigError names a bad key."""
+    if table.get("driver") == "none":
+        decode(NoImuConfig, table)  # no other key
         return None
-    name = section.get("driver", "none")
-    if name == "none":
+    section: ImuSection = decode(ImuConfig, table, where="imu")  # type: ignore[arg-type]
+    return section
+
+
+def open_imu(section: ImuSection | Mapping[str, Any] | None, shared: dict[str, object]) -> Imu | None:
+    """Build (not connect) the IMU of ``section`` (the ``[imu]`` section or table), or None when there is none."""
+    if section is None:
         return None
-    if name not in DRIVERS:
-        raise ConfigError(f"imu.driver = {name!r}: allowed values are none, {', '.join(DRIVERS)}")
-    module_name, class_name = DRIVERS[name].split(":")
+    if not isinstance(section, ImuSection):
+        if not section:
+            return None
+        section = imu_section(section)
+        if section is None:
+            return None
+    module_name, class_name = section.IMPLEMENTATION.split(":")
     cls = getattr(importlib.import_module(module_name), class_name)
     imu: Imu = cls(section, shared)
     return imu

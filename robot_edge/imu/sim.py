@@ -1,8 +1,9 @@
 """The ``sim`` IMU: the simulated robot's hub sensors (MuJoCo framequat, gyro and accelerometer).
 
-It reads ``shared["imu"]``, the callable the ``sim`` regulator driver puts there on connect
-(:meth:`robot_edge.sim.simulation.Simulation.imu`, orientation noise ``[sim] imu_noise``), so the regulator driver
-must be opened first (the edge opens the IMU after it). The sample's time is the simulation's clock.
+It reads the :class:`robot_edge.sim.simulation.Simulation` the ``sim`` regulator driver puts in
+``shared["simulation"]`` on connect (its :meth:`~robot_edge.sim.simulation.Simulation.imu`, orientation noise
+``[sim] imu_noise``), so the regulator driver must be connected first (the edge opens the IMU after it). The
+sample's time is the simulation's clock. A ``shared["imu"]`` callable (a test's sensor) takes precedence.
 """
 
 from __future__ import annotations
@@ -11,22 +12,24 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from robot_edge.imu.base import Imu, ImuError, ImuSample, make_sample
+from robot_edge.imu.config import SimImuConfig
 
 
 class SimImu(Imu):
-    """The simulated hub IMU (see the module docstring). Takes no keys of its own."""
+    """The simulated hub IMU (see the module docstring). Takes no keys of its own beyond ``rate``."""
 
     name = "sim"
+    CONFIG = SimImuConfig
 
-    def __init__(self, section: Mapping[str, Any], shared: dict[str, object]) -> None:
+    def __init__(self, section: SimImuConfig | Mapping[str, Any], shared: dict[str, object]) -> None:
         super().__init__(section, shared)
-        unknown = sorted(set(section) - {"driver", "rate"})
-        if unknown:
-            raise ImuError(f"unknown key 'imu.{unknown[0]}' for the sim IMU; known keys: driver, rate")
         self._source: Callable[[], Any] | None = None
 
     def connect(self) -> None:
         source = self.shared.get("imu")
+        if not callable(source):
+            simulation = self.shared.get("simulation")
+            source = getattr(simulation, "imu", None)
         if not callable(source):
             raise ImuError("imu sim: no simulated robot (open the 'sim' regulator driver first)")
         self._source = source
