@@ -167,6 +167,10 @@ class Intent:
     """None | "correct_left" | "correct_right" | "lift": orientation correction (Sec. V-F) or self-lift."""
     control: str = "keep"
     """"keep" | "take" | "release": the control lease (docs/safety.md)."""
+    controllers: tuple[str, ...] | None = None
+    """The edge's closed-loop controllers the operator allows (robot_edge.steering, beyond the paper): a subset of
+    :data:`CONTROLLERS` in that order; None (absent on the wire): every controller the edge's ``[steering]``
+    switches on. The edge runs those both configured and allowed (``gait.controllers`` in the state says which)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -353,8 +357,9 @@ def _pack(obj: Mapping[str, Any]) -> bytes:
 
 
 def intent_to_dict(intent: Intent) -> dict[str, Any]:
-    """The wire map of an intent (see docs/protocol.md)."""
-    return {
+    """The wire map of an intent (see docs/protocol.md). ``controllers`` is left out while None, so a console
+    whose operator never used the switch speaks to an edge older than the field."""
+    out = {
         "schema": SCHEMA_VERSION,
         "seq": intent.seq,
         "sent": float(intent.sent),
@@ -369,6 +374,9 @@ def intent_to_dict(intent: Intent) -> dict[str, Any]:
         "manoeuvre": intent.manoeuvre,
         "control": intent.control,
     }
+    if intent.controllers is not None:
+        out["controllers"] = list(intent.controllers)
+    return out
 
 
 def encode_intent(intent: Intent) -> bytes:
@@ -666,12 +674,16 @@ def validate_intent(intent: Intent, *, sigma_max: float = SIGMA_LIMIT) -> Intent
 
 def _loose_intent_dict(intent: Intent) -> dict[str, Any]:
     # Like intent_to_dict but without coercions, so that validation sees the caller's real types.
-    return {
+    out = {
         "schema": SCHEMA_VERSION, "seq": intent.seq, "sent": intent.sent, "console": intent.console_id,
         "epoch": intent.epoch, "sigma_x": intent.sigma_x, "sigma_y": intent.sigma_y, "estop": intent.estop,
         "reset": intent.reset, "cog_shift": intent.cog_shift, "orientation": intent.orientation,
         "manoeuvre": intent.manoeuvre, "control": intent.control,
     }
+    if intent.controllers is not None:
+        controllers = intent.controllers
+        out["controllers"] = list(controllers) if isinstance(controllers, tuple) else controllers
+    return out
 
 
 def decode_intent(payload: object, *, sigma_max: float = SIGMA_LIMIT) -> Intent:
@@ -707,9 +719,23 @@ def _intent_fields(obj: dict[str, Any], limit: float) -> Intent:
         orientation=f.integer("orientation", 0, ORIENTATION_COUNT - 1, required=False),
         manoeuvre=f.text("manoeuvre", required=False, nullable=True, choices=MANOEUVRE_CHOICES),
         control=f.text("control", required=False, default="keep", choices=CONTROL_CHOICES),
+        controllers=_controllers("controllers", f.raw("controllers", required=False), nullable=True),
     )
     f.done()
     return intent
+
+
+def _controllers(name: str, value: object, *, nullable: bool = False) -> tuple[str, ...] | None:
+    """A list of closed-loop controllers: a subset of CONTROLLERS in that order (nil allowed if ``nullable``)."""
+    if value is None and nullable:
+        return None
+    if not isinstance(value, list):
+        raise ProtocolError(Reason.TYPE, f"{name}: expected an array")
+    controllers = tuple(check_text(f"{name}[{i}]", v, choices=CONTROLLERS) for i, v in enumerate(value))
+    if list(controllers) != [c for c in CONTROLLERS if c in controllers]:
+        raise ProtocolError(Reason.RANGE, f"{name} = {list(controllers)}: expected a subset of "
+                            f"{list(CONTROLLERS)} in that order")
+    return controllers
 
 
 def _status_map(name: str, value: object) -> dict[str, str | int | float | bool | None]:
@@ -760,14 +786,8 @@ def decode_state(payload: object) -> RobotState:
     roles = tuple(check_integer(f"gait.roles[{i}]", v, 1, LIMB_COUNT) for i, v in enumerate(roles_raw))
     if sorted(roles) != [1, 2, 3, 4]:
         raise ProtocolError(Reason.RANGE, f"gait.roles = {list(roles)}: expected a permutation of 1..4")
-    controllers_raw = g.raw("controllers")
-    if not isinstance(controllers_raw, list):
-        raise ProtocolError(Reason.TYPE, "gait.controllers: expected an array")
-    controllers = tuple(check_text(f"gait.controllers[{i}]", v, choices=CONTROLLERS)
-                        for i, v in enumerate(controllers_raw))
-    if list(controllers) != [c for c in CONTROLLERS if c in controllers]:
-        raise ProtocolError(Reason.RANGE, f"gait.controllers = {list(controllers)}: expected a subset of "
-                            f"{list(CONTROLLERS)} in that order")
+    controllers = _controllers("gait.controllers", g.raw("controllers"))
+    assert controllers is not None
     gait = GaitStatus(
         mode=g.text("mode"),
         rho3=g.number("rho3", 0.0, 1.0),

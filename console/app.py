@@ -71,6 +71,7 @@ class TetraConsole(App[int]):
         Binding("r", "reset", "reset"),
         Binding("t", "control", "control"),
         Binding("c", "cog_shift", "CoG"),
+        Binding("k", "closed_loop", "closed loop", show=False),
         Binding("m", "remap", "remap"),
         Binding("o", "manoeuvre", "correct"),
         Binding("g", "colormap", "colours", show=False),
@@ -312,6 +313,10 @@ class TetraConsole(App[int]):
     def action_cog_shift(self) -> None:
         mode = self.link.controls.cycle_cog_shift()
         self.notify(f"CoG shift: {mode}", timeout=2)
+
+    def action_closed_loop(self) -> None:
+        mode = self.link.controls.cycle_closed_loop()
+        self.notify(f"closed loop: {mode}", timeout=2)
 
     def action_colormap(self) -> None:
         c = self.depth

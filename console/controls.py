@@ -33,6 +33,11 @@ from dataclasses import dataclass
 from common.protocol import COG_SHIFT_CHOICES, MANOEUVRE_CHOICES, ORIENTATION_COUNT, Intent, RobotState
 from console.input.base import StickSample
 
+CLOSED_LOOP_CHOICES: tuple[tuple[str, tuple[str, ...] | None], ...] = (
+    ("auto", None), ("off", ()), ("yaw_rate", ("yaw_rate",)), ("roll", ("roll",)))
+"""The operator's closed-loop switch (``k``), label and intent ``controllers``: "auto" leaves the field out (every
+controller the edge's ``[steering]`` switches on), "off" none, else only the one named (docs/protocol.md)."""
+
 RESET_INTENTS = 10
 """Intents that carry ``reset = True`` after the operator asks for a reset (0.2 s at 50 Hz): enough for
 the edge's next control ticks to see the rising edge even if a few intents are lost."""
@@ -49,6 +54,8 @@ class ControlsView:
     orientation_adopted: bool
     manoeuvre: str | None
     want_control: bool
+    closed_loop: str = "auto"
+    """The closed-loop switch's label (:data:`CLOSED_LOOP_CHOICES`)."""
 
 
 class OperatorControls:
@@ -63,6 +70,7 @@ class OperatorControls:
         self._adopted = False
         self._manoeuvre: str | None = None
         self._want_control = want_control
+        self._closed_loop = 0  # index into CLOSED_LOOP_CHOICES
         self._held_last = False  # this console was the last lease holder it saw
         self._last_reported: int | None = None  # the orientation in the previous state
         self.sigma_limit = 0.12
@@ -96,6 +104,12 @@ class OperatorControls:
             i = COG_SHIFT_CHOICES.index(self._cog_shift)
             self._cog_shift = COG_SHIFT_CHOICES[(i + 1) % len(COG_SHIFT_CHOICES)]
             return self._cog_shift
+
+    def cycle_closed_loop(self) -> str:
+        """auto -> off -> yaw_rate -> roll -> auto (the edge's closed-loop controllers); returns the new label."""
+        with self._lock:
+            self._closed_loop = (self._closed_loop + 1) % len(CLOSED_LOOP_CHOICES)
+            return CLOSED_LOOP_CHOICES[self._closed_loop][0]
 
     def set_orientation(self, index: int) -> None:
         """Remap (Sec. V-E): the robot now stands in orientation ``index`` (0..11, common/remap.py)."""
@@ -168,6 +182,7 @@ class OperatorControls:
                 seq=seq, sent=sent, console_id=console_id, epoch=epoch, sigma_x=float(sigma_x),
                 sigma_y=float(sigma_y), estop=self._estop, reset=resetting, cog_shift=self._cog_shift,
                 orientation=self._orientation, manoeuvre=manoeuvre, control=control,
+                controllers=CLOSED_LOOP_CHOICES[self._closed_loop][1],
             )  # fmt: skip
 
     def view(self) -> ControlsView:
@@ -176,5 +191,5 @@ class OperatorControls:
             return ControlsView(
                 estop=self._estop, resetting=self._reset_left > 0, cog_shift=self._cog_shift,
                 orientation=self._orientation, orientation_adopted=self._adopted, manoeuvre=self._manoeuvre,
-                want_control=self._want_control,
+                want_control=self._want_control, closed_loop=CLOSED_LOOP_CHOICES[self._closed_loop][0],
             )  # fmt: skip

@@ -110,7 +110,7 @@ def _infer_schema(values: Sequence[Any]) -> dict[str, Any]:
 def _protocol_examples() -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Wire maps of intents and states covering every optional field both empty and filled."""
     bare_intent = protocol.Intent(seq=0, sent=0.0, console_id="c", epoch=0)
-    full_intent = dataclasses.replace(bare_intent, manoeuvre="lift", sigma_x=0.5)
+    full_intent = dataclasses.replace(bare_intent, manoeuvre="lift", sigma_x=0.5, controllers=("yaw_rate",))
     bare_state = protocol.RobotState(robot_id="r", seq=0, time=0.0, pressures=(0.5,) * 12)
     full_state = dataclasses.replace(
         bare_state,

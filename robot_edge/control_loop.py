@@ -472,7 +472,8 @@ class ControlLoop:
         assert self.steering is not None
         latest = self.imu_reader.latest() if self.imu_reader is not None else None
         sample, age = (None, None) if latest is None else (latest[1], now - latest[0])
-        return self.steering.command(command, sample, age, dt, self.gait_state.orientation)
+        allowed = self.active.controllers if self.active is not None else None  # the operator's switch
+        return self.steering.command(command, sample, age, dt, self.gait_state.orientation, allowed)
 
     def _admit(self, slot: _Slot, now: float) -> None:
         intent = slot.intent

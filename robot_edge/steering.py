@@ -222,7 +222,8 @@ class RollStabiliser:
 
 
 class Steering:
-    """Both controllers behind one call for the control loop: ``command(command, sample, age, dt, orientation)``.
+    """Both controllers behind one call for the control loop: ``command(command, sample, age, dt, orientation,
+    allowed)``.
 
     ``age`` (s) is how old the newest IMU sample is on the edge's clock; past ``max_age`` (or with no sample) the
     command goes out open-loop and :attr:`active` lists nothing, so the state shows the loop is open.
@@ -241,22 +242,30 @@ class Steering:
         return tuple(name for name, on in (("yaw_rate", self.yaw), ("roll", self.roll)) if on is not None)
 
     def command(self, command: GaitCommand, sample: ImuSample | None, age: float | None, dt: float,
-                orientation: int) -> GaitCommand:
-        if sample is None or age is None or age > self.config.max_age:
-            if self.yaw is not None:
-                self.yaw.reset()
+                orientation: int, allowed: tuple[str, ...] | None = None) -> GaitCommand:
+        """The command to send. ``allowed`` (the operator's intent ``controllers``; None: all) switches configured
+        controllers off; one switched off starts afresh (no integral, no held heading) when switched on again."""
+        stale = sample is None or age is None or age > self.config.max_age
+        yaw = self.yaw if self.yaw is not None and (allowed is None or "yaw_rate" in allowed) else None
+        roll = self.roll if self.roll is not None and (allowed is None or "roll" in allowed) else None
+        if self.yaw is not None and (stale or yaw is None):
+            self.yaw.reset()
+        if stale:
             self.active = ()
             return command
+        assert sample is not None
         active: list[str] = []
         if self.yaw is not None:
-            self.yaw.observe(sample, orientation, self.period)
-            out = self.yaw.command(command, dt, self.period)
+            self.yaw.observe(sample, orientation, self.period)  # the cycle windows stay full while switched off
+        if yaw is not None:
+            out = yaw.command(command, dt, self.period)
             if out is not command:
                 active.append("yaw_rate")
             command = out
         if self.roll is not None:
             self.roll.observe(sample, orientation)
-            out = self.roll.command(command)
+        if roll is not None:
+            out = roll.command(command)
             if out is not command:
                 active.append("roll")
             command = out

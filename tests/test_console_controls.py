@@ -15,6 +15,7 @@ from common.protocol import (
     SafetyStatus,
     decode_intent,
     encode_intent,
+    intent_to_dict,
 )
 from console.config import ConsoleConfig, ConsoleConfigError
 from console.controls import RESET_INTENTS, OperatorControls
@@ -150,6 +151,19 @@ def test_cog_shift_cycles_and_bad_values_are_refused() -> None:
         c.set_orientation(12)
     with pytest.raises(ValueError, match="manoeuvre"):
         c.set_manoeuvre("backflip")
+
+
+def test_the_closed_loop_switch_cycles_and_is_left_out_of_the_intent_until_used() -> None:
+    c = OperatorControls()
+    assert build(c).controllers is None and "controllers" not in intent_to_dict(build(c))
+    seen = []
+    for _ in range(4):
+        label = c.cycle_closed_loop()
+        seen.append((label, build(c).controllers, c.view().closed_loop))
+    assert seen == [("off", (), "off"), ("yaw_rate", ("yaw_rate",), "yaw_rate"), ("roll", ("roll",), "roll"),
+                    ("auto", None, "auto")]
+    c.cycle_closed_loop()
+    assert decode_intent(encode_intent(build(c))).controllers == ()  # what the edge reads: nothing runs
 
 
 @settings(max_examples=200, deadline=None)

@@ -167,3 +167,26 @@ def test_the_state_names_the_controllers_the_edge_built() -> None:
     _drive(rig, 3.0, sigma_x=0.06, sigma_y=0.08)
     assert rig.loop.snapshot(rig.t, None).gait.controllers == ("yaw_rate", "roll")
     assert EdgeBuilder(EdgeConfig.from_mapping({"regulator": {"driver": "lag"}})).steering() is None
+
+
+def test_the_operator_switches_each_controller_off_and_on_from_the_intent() -> None:
+    rig = Rig(slew_rate=1e4)
+    config = EdgeConfig.from_mapping({"regulator": {"driver": "lag"}, "imu": {"driver": "sim"},
+                                      "steering": {"yaw_rate": True, "roll": True}})
+    steering = EdgeBuilder(config).steering()
+    assert steering is not None
+    rig.loop.steering = steering
+    rig.loop.imu_reader = FakeReader(rig)  # type: ignore[assignment]
+    stick = {"sigma_x": 0.06, "sigma_y": 0.08}
+    out = _drive(rig, 3.0, controllers=(), **stick)  # both off: the open-loop gait, tick for tick
+    assert rig.loop.snapshot(rig.t, None).gait.controllers == ()
+    expected = _drive(Rig(slew_rate=1e4), 3.0, **stick)
+    assert out.pressures == expected.pressures
+    _drive(rig, 3.0, controllers=("roll",), **stick)
+    assert rig.loop.snapshot(rig.t, None).gait.controllers == ("roll",)
+    assert steering.yaw is not None and steering.yaw.integral == 0.0  # off: nothing accumulated
+    _drive(rig, 3.0, controllers=("yaw_rate",), **stick)
+    assert rig.loop.snapshot(rig.t, None).gait.controllers == ("yaw_rate",)
+    assert steering.yaw.trim > 0.0  # asked to turn right while the (fake) robot does not: more Limb3
+    _drive(rig, 0.5, **stick)  # the field left out (an older console): every configured controller
+    assert rig.loop.snapshot(rig.t, None).gait.controllers == ("yaw_rate", "roll")

@@ -291,3 +291,22 @@ def test_protocol_document_names_every_wire_field() -> None:
 def test_state_names_the_closed_loop_controllers_that_run(controllers: tuple[str, ...]) -> None:
     state = full_state(gait=p.GaitStatus(controllers=controllers))
     assert p.decode_state(p.encode_state(state)).gait.controllers == controllers
+
+
+@pytest.mark.parametrize("controllers", [None, (), ("yaw_rate",), ("roll",), ("yaw_rate", "roll")])
+def test_intent_carries_the_controllers_the_operator_allows(controllers: tuple[str, ...] | None) -> None:
+    intent = Intent(seq=1, sent=0.0, console_id="op1", epoch=0, controllers=controllers)
+    wire = p.intent_to_dict(intent)
+    assert ("controllers" in wire) == (controllers is not None)  # absent until used: older edges still accept it
+    assert p.decode_intent(p.encode_intent(intent)).controllers == controllers
+
+
+@pytest.mark.parametrize(("value", "reason"), [
+    (["roll", "yaw_rate"], p.Reason.RANGE), (["yaw"], p.Reason.RANGE), ("roll", p.Reason.TYPE),
+    (["roll", "roll"], p.Reason.RANGE),
+])
+def test_intent_controllers_must_be_an_ordered_subset(value: object, reason: p.Reason) -> None:
+    wire = {**p.intent_to_dict(Intent(seq=1, sent=0.0, console_id="op1", epoch=0)), "controllers": value}
+    with pytest.raises(p.ProtocolError) as exc:
+        p.decode_intent(msgpack.packb(wire))
+    assert exc.value.reason == reason

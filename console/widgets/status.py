@@ -141,6 +141,8 @@ class RobotPanel(AutoHeight):
         text.append(f" phase {bar(g.phase, 1.0, 10)} {g.phase:.2f}", style=dim)
         text.append(f"  ρ3 {g.rho3:.3f} ρ4 {g.rho4:.3f} m", style=dim)
         text.append(f"  CoG shift {g.cog_shift:.2f} ({st.controls.cog_shift})", style=dim)
+        if g.controllers or st.controls.closed_loop != "auto":  # closed loop (k): what runs, (what is asked)
+            text.append(f"  loop {'+'.join(g.controllers) or 'open'} ({st.controls.closed_loop})", style=dim)
         text.append("\n")
         o = ORIENTATIONS[g.orientation]
         text.append("top limb ", style="dim")
