@@ -4,11 +4,28 @@ waits."""
 from __future__ import annotations
 
 import json
+import os
 import socket
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
+
+import pytest
+
+SHARED_DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
+"""The project's real test data (../shared/data beside the checkout: stereo pairs too large to ship)."""
+
+
+def require_data(path: Path) -> Path:
+    """``path`` (under :data:`SHARED_DATA`) if it exists; else skip the calling test in a checkout without the
+    data, but fail it in CI (``CI=true``), where a skip would count a test that never ran as passing."""
+    if path.exists():
+        return path
+    message = f"real test data not found at {path} (../shared/data beside the checkout)"
+    if os.environ.get("CI") == "true":
+        pytest.fail(f"{message}: CI must run this test", pytrace=False)
+    pytest.skip(message)
 
 
 def free_port() -> int:

@@ -27,20 +27,24 @@ from robot_edge.vision.calibrate import (
 )
 from robot_edge.vision.calibration import CalibrationError, StereoCalibration, write_ros_camera_info
 from robot_edge.vision.stereo import Rectifier
+from tests.support import SHARED_DATA, require_data
 
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "stereo-chessboard"
+DATA = SHARED_DATA / "stereo-chessboard"
 BOARD = (9, 6)
-needs_data = pytest.mark.skipif(
-    not (DATA / "left01.jpg").is_file(),
-    reason=f"real stereo chessboard pairs not found at {DATA} (../shared/data/stereo-chessboard)",
-)
 
 
 @pytest.fixture(scope="module")
-def real_report():
-    if not (DATA / "left01.jpg").is_file():
-        pytest.skip(f"real stereo chessboard pairs not found at {DATA}")
-    return calibrate_folder(DATA, BOARD, 0.025)
+def chessboard_pairs() -> Path:
+    """The real chessboard pairs; skipped without ../shared/data, failed in CI (tests/support.require_data)."""
+    return require_data(DATA / "left01.jpg").parent
+
+
+needs_data = pytest.mark.usefixtures("chessboard_pairs")
+
+
+@pytest.fixture(scope="module")
+def real_report(chessboard_pairs: Path):
+    return calibrate_folder(chessboard_pairs, BOARD, 0.025)
 
 
 # -- file format -------------------------------------------------------------------------------------------

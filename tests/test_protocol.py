@@ -310,3 +310,96 @@ def test_intent_controllers_must_be_an_ordered_subset(value: object, reason: p.R
     with pytest.raises(p.ProtocolError) as exc:
         p.decode_intent(msgpack.packb(wire))
     assert exc.value.reason == reason
+
+
+# ---------------------------------------------------------------------------------------------------
+# non-finite numbers: refused as such in every float field of every message, whatever the fuzzer sends
+
+
+def _float_leaves(obj: object, path: tuple[object, ...] = ()) -> list[tuple[object, ...]]:
+    """The paths of every float leaf in a decoded-wire structure (maps and lists)."""
+    if isinstance(obj, float):
+        return [path]
+    if isinstance(obj, dict):
+        return [leaf for key, item in obj.items() for leaf in _float_leaves(item, (*path, key))]
+    if isinstance(obj, list | tuple):
+        return [leaf for i, item in enumerate(obj) for leaf in _float_leaves(item, (*path, i))]
+    return []
+
+
+def _replaced(obj: object, path: tuple[object, ...], value: object) -> object:
+    if not path:
+        return value
+    head, rest = path[0], path[1:]
+    if isinstance(obj, dict):
+        return {**obj, head: _replaced(obj[head], rest, value)}
+    assert isinstance(obj, list | tuple) and isinstance(head, int)
+    return [*obj[:head], _replaced(obj[head], rest, value), *obj[head + 1 :]]
+
+
+def _all_finite(obj: object) -> bool:
+    """Every float anywhere in a decoded message (dataclasses, maps, sequences) is finite."""
+    if isinstance(obj, float):
+        return math.isfinite(obj)
+    if isinstance(obj, dict):
+        return all(_all_finite(v) for v in obj.values())
+    if isinstance(obj, list | tuple):
+        return all(_all_finite(v) for v in obj)
+    if hasattr(obj, "__dataclass_fields__"):
+        return all(_all_finite(getattr(obj, f)) for f in obj.__dataclass_fields__)
+    return True
+
+
+STATE_WIRE = p.state_to_dict(full_state())
+STATE_FLOATS = _float_leaves(STATE_WIRE)
+
+
+def test_the_full_state_has_float_fields_in_every_part() -> None:
+    # the parametrised test below must cover the nested parts too, not only the top level
+    parts = {path[0] for path in STATE_FLOATS}
+    assert {"time", "pressures", "gait", "safety", "loop", "devices"} <= parts, parts
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf], ids=["nan", "inf", "-inf"])
+@pytest.mark.parametrize("path", STATE_FLOATS, ids=lambda path: ".".join(map(str, path)))
+def test_every_float_of_the_state_refuses_non_finite_numbers(path: tuple[object, ...], bad: float) -> None:
+    payload = msgpack.packb(_replaced(STATE_WIRE, path, bad))
+    with pytest.raises(ProtocolError) as info:
+        p.decode_state(payload)
+    assert info.value.reason is Reason.NON_FINITE, info.value
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf], ids=["nan", "inf", "-inf"])
+@pytest.mark.parametrize("key", [k for k, v in p.intent_to_dict(Intent(seq=1, sent=0.5, console_id="op1", epoch=0,
+                                                                          sigma_x=0.01, sigma_y=0.02)).items()
+                                 if isinstance(v, float)])  # fmt: skip
+def test_every_float_of_the_intent_refuses_non_finite_numbers(key: str, bad: float) -> None:
+    base = p.intent_to_dict(Intent(seq=1, sent=0.5, console_id="op1", epoch=0, sigma_x=0.01, sigma_y=0.02))
+    with pytest.raises(ProtocolError) as info:
+        p.decode_intent(msgpack.packb({**base, key: bad}))
+    assert info.value.reason is Reason.NON_FINITE, info.value
+
+
+def _state_with_fuzzed_leaves() -> st.SearchStrategy[bytes]:
+    """A valid state with some of its float leaves replaced by any float, NaN and infinities included."""
+    values = st.sampled_from([math.nan, math.inf, -math.inf]) | st.floats()  # the non-finite ones often
+    return st.lists(st.tuples(st.sampled_from(STATE_FLOATS), values), min_size=1, max_size=6).map(
+        lambda changes: msgpack.packb(_apply_all(STATE_WIRE, changes))
+    )
+
+
+def _apply_all(obj: object, changes: list[tuple[tuple[object, ...], float]]) -> object:
+    for path, value in changes:
+        obj = _replaced(obj, path, value)
+    return obj
+
+
+@settings(max_examples=300, suppress_health_check=[HealthCheck.too_slow])
+@given(_state_with_fuzzed_leaves() | _mutated_intent_maps().map(msgpack.packb) | json_like.map(msgpack.packb))
+def test_fuzz_nothing_non_finite_gets_through_a_decoder(payload: bytes) -> None:
+    for decode in (p.decode_intent, p.decode_state, p.decode_info, p.decode_config):
+        try:
+            result = decode(payload)
+        except ProtocolError:
+            continue
+        assert _all_finite(result), result

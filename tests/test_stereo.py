@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import itertools
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +16,7 @@ from robot_edge.vision.config import VisionConfig
 from robot_edge.vision.depth import ForwardWindow, disparity_to_depth, nearest_obstacle
 from robot_edge.vision.stereo import DisparityMatcher, Rectifier, to_grey
 from robot_edge.vision.synthetic import obstacle_scene
+from tests.support import SHARED_DATA, require_data
 
 
 @pytest.fixture(scope="module")
@@ -153,10 +153,9 @@ def test_config_validation_names_the_key():
     assert VisionConfig.from_mapping({"window": [0.1, 0.9, 0.1, 0.9]}).window == (0.1, 0.9, 0.1, 0.9)
 
 
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "stereo-chessboard"
+DATA = SHARED_DATA / "stereo-chessboard"
 
 
-@pytest.mark.skipif(not (DATA / "left01.jpg").is_file(), reason=f"real stereo pairs not found at {DATA}")
 def test_block_matching_on_the_real_rectified_pairs_agrees_with_the_corners():
     """Independent oracle on real images: after rectification, a chessboard corner's disparity is
     x_left - x_right of the corner found in each eye; StereoBM's map must agree at those pixels."""
@@ -164,6 +163,7 @@ def test_block_matching_on_the_real_rectified_pairs_agrees_with_the_corners():
 
     from robot_edge.vision.calibrate import calibrate_folder, find_corners, same_order
 
+    require_data(DATA / "left01.jpg")
     calibration = calibrate_folder(DATA, (9, 6), 0.025).calibration.scaled(320, 240)
     rectifier = Rectifier(calibration)
     # these pairs are close-ups with disparities up to about 100 px at 320 px: search 112
