@@ -73,6 +73,8 @@ log = logging.getLogger(__name__)
 
 MAX_DT_PERIODS = 5
 """A tick after a stall advances the gait by at most this many periods (the gait slows, never jumps)."""
+IMU_UP_MAX_AGE_S = 0.1
+"""s. An IMU sample older than this no longer gives the vision its vertical (the limb shape alone does)."""
 
 
 @dataclass
@@ -457,7 +459,7 @@ class ControlLoop:
             stick = self.active if not self.watchdog_tripped and not self.estop.latched else None
             travel = travel_from_stick(stick.sigma_x, stick.sigma_y) if stick is not None else (1.0, 0.0)
             roles = output.roles if output is not None else ORIENTATIONS[self.gait_state.orientation].roles
-            self.shapes.publish_pressures(now, filtered, roles, travel)
+            self.shapes.publish_pressures(now, filtered, roles, travel, self._imu_up(now))
         self.ticks += 1
         report = TickReport(now=now, safety=self.safety_state, commanded=self.commanded,
                             watchdog_tripped=self.watchdog_tripped, intent_age=age, output=output)
@@ -466,6 +468,15 @@ class ControlLoop:
         if self.tick_hook is not None:
             self.tick_hook(report)
         return report
+
+    def _imu_up(self, now: float) -> tuple[float, float, float] | None:
+        """The IMU's upward vertical in {O_R} for the vision's floor (robot_edge/vision/floor.py), None without
+        an IMU or when its newest sample is older than :data:`IMU_UP_MAX_AGE_S`."""
+        latest = self.imu_reader.latest() if self.imu_reader is not None else None
+        if latest is None or not 0.0 <= now - latest[0] <= IMU_UP_MAX_AGE_S:
+            return None
+        row = latest[1].rotation()[2]  # R_world_robot^T (0, 0, 1): the world's up in the hub frame
+        return (float(row[0]), float(row[1]), float(row[2]))
 
     def _steer(self, command: GaitCommand, now: float, dt: float) -> GaitCommand:
         """The closed-loop controllers' command from the IMU reader's newest sample (open loop without one)."""

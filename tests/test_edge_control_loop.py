@@ -434,3 +434,41 @@ def test_each_tick_publishes_its_limb_shape_for_the_vision() -> None:
     assert np.allclose(shape.phi, phi) and np.allclose(shape.theta, theta)
     assert shape.roles == reports[30].output.roles and shape.travel == (0.1, -0.05)  # forward and to the right
     assert any(abs(v) > 0.01 for v in shape.phi)  # the limbs bend while walking
+
+
+def test_the_imus_vertical_reaches_the_vision_only_while_fresh() -> None:
+    """With an IMU the vision's floor takes its vertical (issue 13): the loop hands the IMU reader's newest
+    attitude to the shape holder as the world's up in {O_R}; without a reader, or once the sample is older than
+    IMU_UP_MAX_AGE_S, the limb shape alone sets the floor (up is None)."""
+    import math
+
+    from robot_edge.control_loop import IMU_UP_MAX_AGE_S
+    from robot_edge.imu.base import make_sample
+    from robot_edge.vision.floor import ShapeHolder
+
+    class Reader:  # the ImuReader's interface the loop uses: the newest (arrival time, sample)
+        def __init__(self) -> None:
+            self.value: tuple[float, object] | None = None
+
+        def latest(self) -> tuple[float, object] | None:
+            return self.value
+
+    rig = Rig(slew_rate=1e4)
+    rig.loop.shapes = ShapeHolder(rig.config.robot, lag_s=0.0)
+    report = rig.tick()
+    assert rig.loop.shapes.at(report.now).up is None  # no IMU
+    reader = Reader()
+    rig.loop.imu_reader = reader  # type: ignore[assignment]
+    roll = math.radians(20.0)  # the hub rolled 20 degrees about its +X: the world's up leans to the hub's +Y
+    sample = make_sample(0.0, [math.cos(roll / 2), math.sin(roll / 2), 0.0, 0.0], [0, 0, 0], [0, 0, 9.81])
+    report = rig.tick()
+    assert rig.loop.shapes.at(report.now).up is None  # a reader without a sample yet
+    reader.value = (report.now, sample)
+    report = rig.tick()
+    up = rig.loop.shapes.at(report.now).up
+    assert up is not None and np.allclose(up, (0.0, math.sin(roll), math.cos(roll)), atol=1e-9)
+    arrived = reader.value[0]
+    while report.now - arrived <= IMU_UP_MAX_AGE_S:
+        assert rig.loop.shapes.at(report.now).up is not None
+        report = rig.tick()
+    assert rig.loop.shapes.at(report.now).up is None  # stale: no longer used

@@ -103,9 +103,11 @@ class ShapeHolder:
             self._shapes.append(shape)
 
     def publish_pressures(self, time_s: float, pressures: Sequence[float], roles: Sequence[int],
-                          travel: tuple[float, float] = (1.0, 0.0)) -> None:  # fmt: skip
+                          travel: tuple[float, float] = (1.0, 0.0),
+                          up: tuple[float, float, float] | None = None) -> None:  # fmt: skip
         """The control loop wrote ``pressures`` (bar, 12) at ``time_s``: advance the lagged pressures to that
-        instant under the previous command, keep the shape they give, then follow the new command."""
+        instant under the previous command, keep the shape they give, then follow the new command. ``up`` is the
+        IMU's upward vertical in {O_R} at that instant (None without a fresh IMU sample)."""
         from common.kinematics.module import configuration_from_lengths, lengths_from_pressures, project_to_backbone
 
         command = np.asarray(pressures, dtype=np.float64).reshape(4, 3)
@@ -120,7 +122,7 @@ class ShapeHolder:
             lengths = project_to_backbone(lengths_from_pressures(self._lagged, p.gain, p.offset))
             theta, phi = configuration_from_lengths(lengths, self._robot.module.radius)
             shape = LimbShape(float(time_s), tuple(float(v) for v in theta), tuple(float(v) for v in phi),
-                              tuple(int(r) for r in roles), travel)  # type: ignore[arg-type]
+                              tuple(int(r) for r in roles), travel, up)  # type: ignore[arg-type]
             self._shapes.append(shape)
             self._command = command
             self._last = float(time_s)
