@@ -81,6 +81,10 @@ MANOEUVRE_CHOICES: Final = ("correct_left", "correct_right", "lift")
 """Intent ``manoeuvre`` (or nil): Sec. V-F orientation correction and self-lift."""
 CONTROL_CHOICES: Final = ("keep", "take", "release")
 """Intent ``control``: keep (default), ask for the control lease, give it up."""
+ASSIST_ACTIONS: Final = ("off", "none", "slow", "stop", "limit", "aside", "override")
+"""State ``assist.action``: what the driving assistance did to the last forward command (docs/protocol.md)."""
+ASSIST_CAUSES: Final = ("obstacle", "ledge", "no_vision", "stale_vision", "uncalibrated", "no_floor_model")
+"""State ``assist.cause`` (or nil): why it acted."""
 SAFETY_STATES: Final = ("starting", "rest", "running", "stopping", "estop", "fault", "shutdown")
 """State ``safety.state``: what the edge's safety layer is doing (docs/safety.md)."""
 
@@ -171,6 +175,12 @@ class Intent:
     """The edge's closed-loop controllers the operator allows (robot_edge.steering, beyond the paper): a subset of
     :data:`CONTROLLERS` in that order; None (absent on the wire): every controller the edge's ``[steering]``
     switches on. The edge runs those both configured and allowed (``gait.controllers`` in the state says which)."""
+    assist: bool | None = None
+    """The edge's driving assistance (speed and ledge guards, robot_edge/assist.py): True on, False off, None the
+    edge's default (``assist.engaged``). Only sent when not None, so an edge without it reads the intent as before."""
+    ledge_override: bool = False
+    """True while the operator deliberately drives over a ledge the ledge guard stops at (a planned fall, Fig. 9).
+    Only sent when true."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -290,6 +300,31 @@ class DeviceStatus:
 
 
 @dataclass(frozen=True, slots=True)
+class AssistStatus:
+    """The edge's driving assistance (robot_edge/assist.py): whether it is on and what it did on the last tick."""
+
+    engaged: bool = False
+    """The guards are on for the lease holder (its intents' ``assist``, else the edge's ``assist.engaged``)."""
+    action: str = "none"
+    """One of ASSIST_ACTIONS: ``off`` (not engaged), ``none`` (not limiting), ``slow`` (forward part scaled down),
+    ``stop`` (forward crawl stopped), ``limit`` (blind: forward part limited), ``aside`` (blind: standing aside),
+    ``override`` (the operator drives over a ledge on purpose)."""
+    cause: str | None = None
+    """One of ASSIST_CAUSES, or None when nothing limits the robot."""
+    scale: float = 1.0
+    """[0, 1]. Factor on the stick's forward part beyond the dead zone (1: unchanged, 0: no forward crawl)."""
+    obstacle_m: float | None = None
+    """m. Ground distance of the nearest obstacle in the direction of travel (seen, or held once too near to
+    see), None if none."""
+    ledge_m: float | None = None
+    """m. Ground distance at which the floor ahead ends, None if it does not."""
+    vision_age: float | None = None
+    """s. Age of the newest map the guards use (edge clock), None before the first."""
+    reason: str | None = None
+    """The same in words, for the operator ("obstacle 0.52 m ahead: forward 16 %")."""
+
+
+@dataclass(frozen=True, slots=True)
 class RobotState:
     """The robot's state, edge -> consoles on ``keys.state(robot_id)`` at ``state_rate`` (20 Hz)."""
 
@@ -311,6 +346,8 @@ class RobotState:
     devices: DeviceStatus = field(default_factory=DeviceStatus)
     errors: tuple[str, ...] = ()
     """The newest error messages (at most MAX_ERRORS), oldest first."""
+    assist: AssistStatus | None = None
+    """The driving assistance, None when the edge has none configured (the field is then absent on the wire)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -373,9 +410,21 @@ def intent_to_dict(intent: Intent) -> dict[str, Any]:
         "orientation": intent.orientation,
         "manoeuvre": intent.manoeuvre,
         "control": intent.control,
+        **_assist_fields(intent),
     }
     if intent.controllers is not None:
         out["controllers"] = list(intent.controllers)
+    return out
+
+
+def _assist_fields(intent: Intent) -> dict[str, Any]:
+    """The assistance fields of an intent, only where they differ from their defaults (so an edge that predates
+    them reads the intents of a console that does not use them)."""
+    out: dict[str, Any] = {}
+    if intent.assist is not None:
+        out["assist"] = intent.assist
+    if intent.ledge_override is not False:
+        out["ledge_override"] = intent.ledge_override
     return out
 
 
@@ -453,7 +502,17 @@ def state_to_dict(state: RobotState) -> dict[str, Any]:
         },
         "devices": {"regulator": d.regulator, "camera": dict(d.camera), "vision": dict(d.vision)},
         "errors": [str(e)[:MAX_TEXT] for e in state.errors[-MAX_ERRORS:]],
+        **({} if state.assist is None else {"assist": _assist_to_dict(state.assist)}),
     }
+
+
+def _assist_to_dict(a: AssistStatus) -> dict[str, Any]:
+    def opt(v: float | None) -> float | None:
+        return None if v is None else float(v)
+
+    return {"engaged": a.engaged, "action": a.action, "cause": a.cause, "scale": float(a.scale),
+            "obstacle_m": opt(a.obstacle_m), "ledge_m": opt(a.ledge_m), "vision_age": opt(a.vision_age),
+            "reason": a.reason}
 
 
 def encode_state(state: RobotState) -> bytes:
@@ -601,8 +660,10 @@ class _Fields:
             return None
         return check_integer(self._name(key), value, lo, hi)
 
-    def boolean(self, key: str, *, required: bool = True, default: bool = False) -> bool:
+    def boolean(self, key: str, *, required: bool = True, default: bool | None = False, nullable: bool = False) -> Any:
         value = self.raw(key, required=required, default=default)
+        if value is None and nullable:
+            return None
         if not isinstance(value, bool):
             raise ProtocolError(Reason.TYPE, f"{self._name(key)} = {value!r}: expected a bool")
         return value
@@ -678,7 +739,7 @@ def _loose_intent_dict(intent: Intent) -> dict[str, Any]:
         "schema": SCHEMA_VERSION, "seq": intent.seq, "sent": intent.sent, "console": intent.console_id,
         "epoch": intent.epoch, "sigma_x": intent.sigma_x, "sigma_y": intent.sigma_y, "estop": intent.estop,
         "reset": intent.reset, "cog_shift": intent.cog_shift, "orientation": intent.orientation,
-        "manoeuvre": intent.manoeuvre, "control": intent.control,
+        "manoeuvre": intent.manoeuvre, "control": intent.control, **_assist_fields(intent),
     }
     if intent.controllers is not None:
         controllers = intent.controllers
@@ -720,6 +781,8 @@ def _intent_fields(obj: dict[str, Any], limit: float) -> Intent:
         manoeuvre=f.text("manoeuvre", required=False, nullable=True, choices=MANOEUVRE_CHOICES),
         control=f.text("control", required=False, default="keep", choices=CONTROL_CHOICES),
         controllers=_controllers("controllers", f.raw("controllers", required=False), nullable=True),
+        assist=f.boolean("assist", required=False, default=None, nullable=True),
+        ledge_override=f.boolean("ledge_override", required=False),
     )
     f.done()
     return intent
@@ -869,9 +932,28 @@ def decode_state(payload: object) -> RobotState:
     if len(errors_raw) > MAX_ERRORS:
         raise ProtocolError(Reason.SIZE, f"errors: {len(errors_raw)} items exceed {MAX_ERRORS}")
     errors = tuple(check_text(f"errors[{i}]", v, max_len=MAX_TEXT) for i, v in enumerate(errors_raw))
+    assist_raw = top.raw("assist", required=False)  # optional: an edge without assistance leaves it out
+    assist = None if assist_raw is None else _assist_fields_of(assist_raw)
     top.done()
     return RobotState(robot_id=robot_id, seq=seq, time=time, pressures=pressures, gait=gait, pose=pose,
-                      safety=safety, intent=echo, rejected=rejected, loop=loop, devices=devices, errors=errors)
+                      safety=safety, intent=echo, rejected=rejected, loop=loop, devices=devices, errors=errors,
+                      assist=assist)
+
+
+def _assist_fields_of(raw: object) -> AssistStatus:
+    a = _Fields(raw, "assist")
+    status = AssistStatus(
+        engaged=a.boolean("engaged"),
+        action=a.text("action", choices=ASSIST_ACTIONS),
+        cause=a.text("cause", nullable=True, choices=ASSIST_CAUSES),
+        scale=a.number("scale", 0.0, 1.0),
+        obstacle_m=a.number("obstacle_m", 0.0, 1e3, nullable=True),
+        ledge_m=a.number("ledge_m", 0.0, 1e3, nullable=True),
+        vision_age=a.number("vision_age", 0.0, TIME_LIMIT, nullable=True),
+        reason=a.text("reason", max_len=MAX_TEXT, nullable=True),
+    )
+    a.done()
+    return status
 
 
 def decode_info(payload: object) -> InfoReply:

@@ -14,6 +14,7 @@ Layout of the file (deploy/robot.example.toml is the paper's rig, deploy/robot.s
     [sim]              # robot_edge.sim.config.SimConfig: the simulated robot's physics
     [imu]              # robot_edge.imu.config: one section per driver; absent or driver = "none": no IMU
     [steering]         # robot_edge.steering.SteeringConfig: the closed-loop controllers (need an [imu])
+    [assist]           # robot_edge.assist.AssistConfig: the speed and ledge guards (off unless enabled)
 
 Every table is a typed :class:`common.config.Section` and the whole file is read in one pass
 (:func:`common.config.decode`): a bad value raises :class:`common.config.ConfigError` naming the key, its value
@@ -45,6 +46,7 @@ from common.config import (
     unknown_key,
 )
 from kit.zenoh import ZenohSettings, resolve_path
+from robot_edge.assist import AssistConfig
 from robot_edge.camera.config import CameraConfig, NoCameraConfig
 from robot_edge.imu.config import IMU_DRIVERS, ImuConfig, NoImuConfig
 from robot_edge.regulators.config import REGULATOR_DRIVERS, RegulatorConfig, SimRegulatorConfig
@@ -139,6 +141,8 @@ class EdgeConfig(Section, frozen=True):
     """The [imu] table, or None to run without an IMU (the closed-loop controllers cannot run)."""
     steering: SteeringConfig = msgspec.field(default_factory=SteeringConfig)
     """The [steering] table: the closed-loop controllers (off by default: the paper's open-loop gaits)."""
+    assist: AssistConfig = msgspec.field(default_factory=AssistConfig)
+    """The [assist] table: the speed and ledge guards of assisted teleoperation (robot_edge/assist.py)."""
     source: Path | None = None
     """The file this was loaded from (relative paths in driver tables are relative to its folder); not a key."""
 

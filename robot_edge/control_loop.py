@@ -19,7 +19,9 @@ One tick (:meth:`ControlLoop.tick`, plain logic driven by the loop's clock, so t
    holder's intent becomes the active command; other consoles' drive intents are counted ``not_holder``;
 3. lease expiry and watchdog (no valid intent from the holder within ``edge.watchdog``);
 4. command: e-stop or fault -> rest pressures at once; watchdog tripped -> a zero stick, so the gait
-   ramps down (``gait.rho_rate``) to rest, forced to rest after ``edge.stop_timeout``; else the stick;
+   ramps down (``gait.rho_rate``) to rest, forced to rest after ``edge.stop_timeout``; else the stick, through
+   the speed and ledge guards when ``[assist]`` enables them (robot_edge/assist.py) and the closed-loop
+   controllers when configured (robot_edge/steering.py);
 5. gait core step (common.gait), then clamp and slew limit (robot_edge.safety.PressureFilter);
 6. the regulator write; a failure latches the e-stop as a fault and the loop keeps commanding rest.
 
@@ -60,6 +62,7 @@ from common.protocol import (
     decode_intent,
 )
 from common.remap import ORIENTATIONS
+from robot_edge.assist import AssistGuard
 from robot_edge.config import EdgeConfig
 from robot_edge.imu.base import ImuReader
 from robot_edge.lease import ControlLease
@@ -327,6 +330,8 @@ class ControlLoop:
         self.steering: Steering | None = None
         """The closed-loop controllers (robot_edge.steering), with :attr:`imu_reader`; None: open loop (default)."""
         self.imu_reader: ImuReader | None = None
+        self.assist: AssistGuard | None = None
+        """The speed and ledge guards (robot_edge.assist), set by the service with ``[assist] enabled``; None: off."""
 
     # -----------------------------------------------------------------------------------------------
     # remapping requested by the edge itself (another thread)
@@ -439,6 +444,9 @@ class ControlLoop:
                     sigma_x=a.sigma_x, sigma_y=a.sigma_y, cog_shift=a.cog_shift,  # type: ignore[arg-type]
                     manoeuvre=a.manoeuvre, orientation=orientation,  # type: ignore[arg-type]
                 )
+                if self.assist is not None:  # the speed and ledge guards (robot_edge/assist.py)
+                    command = self.assist.command(command, a, now, dt)
+                    self.notice = self.assist.take_notice() or self.notice
                 if self.steering is not None:
                     command = self._steer(command, now, dt)
             self.gait_state, output = self.gait.step(self.gait_state, command, dt)
@@ -584,6 +592,7 @@ class ControlLoop:
             intent=echo,
             rejected=self.counters.snapshot(),
             errors=tuple(self.errors.items),
+            assist=None if self.assist is None else self.assist.status(now),
         )
 
     # -----------------------------------------------------------------------------------------------

@@ -58,6 +58,7 @@ from common.protocol import (
 )
 from kit.process import BackgroundLoop, logging_to_stderr, stop_on_signals
 from kit.zenoh import add_set_argument
+from robot_edge.assist import AssistGuard, HazardHolder
 from robot_edge.config import EdgeConfig
 from robot_edge.control_loop import ControlLoop, Inbox
 from robot_edge.imu.base import Imu, ImuError, ImuReader
@@ -138,6 +139,8 @@ class EdgeBuilder:
         self.recorder = recorder
         """Fed the edge's own traffic by the transport (``--record``); opened and closed by the caller."""
         self._driver = driver
+        self.hazards = HazardHolder()
+        """The newest map's obstacles and ledge, from the vision worker to the control loop's guards (``[assist]``)."""
         self.shapes = ShapeHolder(config.robot)
         """The limb shapes in force (the control loop's written pressures, lagged), which the vision worker reads
         for the camera's pose at each frame's capture time (robot_edge/vision/floor.py)."""
@@ -160,6 +163,8 @@ class EdgeBuilder:
         """The control loop over ``driver``, feeding :attr:`shapes`."""
         loop = ControlLoop(self.config, driver, inbox)
         loop.shapes = self.shapes
+        if self.config.assist.enabled:
+            loop.assist = AssistGuard(self.config.assist, self.hazards, self.config.robot.joystick.dead_zone)
         return loop
 
     def imu(self, shared: dict[str, object]) -> Imu | None:
@@ -195,7 +200,7 @@ class EdgeBuilder:
         """The vision worker over ``camera`` (not started); ImportError without the vision pipeline."""
         pipeline = importlib.import_module("robot_edge.vision.pipeline")
         return pipeline.VisionWorker(camera, self.config.vision, publish, base_dir=base_dir, robot=self.config.robot,
-                                     shapes=self.shapes)  # fmt: skip
+                                     shapes=self.shapes, hazards=self.hazards)  # fmt: skip
 
 
 class EdgeService:

@@ -115,7 +115,8 @@ class RobotPanel(AutoHeight):
     def show(self, status: LinkStatus) -> None:
         """Redraw only if something shown changed (the state's seq and time change with every state)."""
         s = status.state
-        key = (None if s is None else (s.gait, s.pose, s.safety, s.errors[-1:]), online(status),
+        key = (None if s is None else (s.gait, s.pose, s.safety, s.errors[-1:],
+                                 s.assist and (s.assist.action, s.assist.reason)), online(status),
                None if status.state_age is None or online(status) else round(status.state_age), status.controls,
                status.console_id)
         if key == self._key:
@@ -154,6 +155,10 @@ class RobotPanel(AutoHeight):
                         style="bold yellow")
         if st.controls.manoeuvre:
             text.append(f"  manoeuvre {st.controls.manoeuvre}", style="bold magenta")
+        if s.assist is not None:  # the edge's speed and ledge guards (robot_edge/assist.py)
+            a = s.assist
+            style = "dim" if a.action in ("off", "none") else "bold yellow" if a.action != "stop" else "bold red"
+            text.append(f"\nassist {a.action}" + (f": {a.reason}" if a.reason else ""), style=style)
         if sf.notice:
             text.append(f"\nnotice: {sf.notice}", style="yellow")
         if s.errors:

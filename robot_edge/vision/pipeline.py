@@ -44,6 +44,7 @@ from common.mapcodec import (
     Nearest,
     encode_map,
 )
+from robot_edge.assist import HazardHolder
 from robot_edge.camera.base import Camera, Frame, split_stereo
 from robot_edge.vision.calibration import CalibrationError, StereoCalibration
 from robot_edge.vision.config import VisionConfig
@@ -103,8 +104,11 @@ class VisionWorker:
         robot: RobotConfig | None = None,
         shapes: ShapeHolder | None = None,
         image_feed: ImageFeed | None = None,
+        hazards: HazardHolder | None = None,
     ) -> None:
         self.config = VisionConfig.from_mapping(vision_section)
+        self.hazards = hazards
+        """Where each map's obstacles and ledge go for the control loop's guards (robot_edge/assist.py), or None."""
         self.image_feed = image_feed
         """The camera feed (robot_edge/vision/image_feed.py): offered every frame after its map is published."""
         c = self.config
@@ -282,6 +286,9 @@ class VisionWorker:
                 level=c.zstd_level, **extra,
             )  # fmt: skip
             t5 = time.perf_counter()
+            if self.hazards is not None:  # the guards see the map's hazards before the map goes out
+                self.hazards.publish(frame.capture_time, floor if c.floor_removal else None,
+                                     bool(flags & FLAG_CALIBRATED))  # fmt: skip
         except (FrameRejected, MapCodecError) as exc:  # MapCodecError: the frame's metadata (sequence, time)
             with self._lock:
                 self._bad_frames += 1
