@@ -109,8 +109,9 @@ class BackgroundLoop:
         """Ask the thread to stop and wait for it, at most ``timeout`` s (default :attr:`JOIN_TIMEOUT`); a
         no-op if it does not run."""
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=self.JOIN_TIMEOUT if timeout is None else timeout)
+        thread = self._thread
+        if thread is not None and thread is not threading.current_thread():  # (a thread cannot join itself)
+            thread.join(timeout=self.JOIN_TIMEOUT if timeout is None else timeout)
             self._thread = None
 
     @property

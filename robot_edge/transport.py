@@ -54,6 +54,7 @@ import zenoh
 from common import keys
 from common.config import ConfigError
 from common.protocol import DeviceStatus, PoseStatus, Reason, RobotState, encode_state
+from kit.process import BackgroundLoop
 from kit.zenoh import zenoh_config as kit_zenoh_config
 from robot_edge.acl import exposure, is_authenticated
 from robot_edge.config import EdgeConfig
@@ -463,7 +464,7 @@ class EdgeTransport:
                 log.warning("closing the Zenoh session failed: %s", exc)
 
 
-class StatePublisher:
+class StatePublisher(BackgroundLoop):
     """Encodes and publishes robot states on its own thread, newest only (the loop hands over and returns).
 
     It adds what the control thread need not compute: loop statistics (from the pacer), device status,
@@ -486,14 +487,10 @@ class StatePublisher:
         self._pending: RobotState | None = None
         self._lock = threading.Lock()
         self._wake = threading.Event()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="tetra-state", daemon=True)
+        BackgroundLoop.__init__(self, "tetra-state")
         self.published = 0
         self.errors = 0
         self.last_error: str | None = None
-
-    def start(self) -> None:
-        self._thread.start()
 
     def submit(self, state: RobotState) -> None:
         """Hand over the newest state (O(1), from the control thread)."""
@@ -522,8 +519,10 @@ class StatePublisher:
                 self.last_error = f"{type(exc).__name__}: {exc}"
                 log.warning("state publish failed: %s", self.last_error)
 
-    def stop(self) -> None:
-        self._stop.set()
+    JOIN_TIMEOUT = 1.0
+    """s. One state's encoding and put at most."""
+
+    def stop(self, timeout: float | None = None) -> None:
+        """Publish the last state handed over, then stop (the thread wakes at once)."""
         self._wake.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=1.0)
+        BackgroundLoop.stop(self, timeout)

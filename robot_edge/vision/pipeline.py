@@ -44,6 +44,7 @@ from common.mapcodec import (
     Nearest,
     encode_map,
 )
+from kit.process import BackgroundLoop
 from robot_edge.assist import HazardHolder
 from robot_edge.camera.base import Camera, Frame, split_stereo
 from robot_edge.vision.calibration import CalibrationError, StereoCalibration
@@ -82,7 +83,7 @@ class FrameRejected(ValueError):
     """A frame the pipeline cannot use (corrupt, wrong type, too small). Counted, never fatal."""
 
 
-class VisionWorker:
+class VisionWorker(BackgroundLoop):
     """Runs the stereo pipeline on ``camera`` in a thread and hands every encoded map to ``publish``.
 
     ``vision_section`` is the ``[vision]`` table (see :class:`robot_edge.vision.config.VisionConfig`); a bad
@@ -131,8 +132,7 @@ class VisionWorker:
         self._matcher = DisparityMatcher(self.config)
         self._window = ForwardWindow(*c.window)
         self._lock = threading.Lock()
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
+        BackgroundLoop.__init__(self, "vision-worker")
         # calibration: what the file says (or None), and the rectifier per eye size actually seen
         self._file_calibration: StereoCalibration | None = None
         self._calibration_source = "nominal"
@@ -164,9 +164,13 @@ class VisionWorker:
 
     # -- lifecycle -------------------------------------------------------------------------------------
 
+    JOIN_TIMEOUT = 2.0
+    """s. :meth:`stop` waits this long at most: the thread ends after one frame plus one camera read timeout.
+    (``stop`` does not close the camera: its owner does.)"""
+
     def start(self) -> None:
         """Start the worker thread (idempotent). Sets OpenCV's thread count (``vision.num_threads``)."""
-        if self._thread is not None and self._thread.is_alive():
+        if self.running:
             return
         try:
             import cv2
@@ -174,22 +178,7 @@ class VisionWorker:
             cv2.setNumThreads(self.config.num_threads)
         except Exception as exc:  # never fatal: OpenCV then uses its default
             self._error(f"cv2.setNumThreads({self.config.num_threads}) failed: {exc}")
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="vision-worker", daemon=True)
-        self._thread.start()
-
-    def stop(self, timeout: float = 2.0) -> None:
-        """Ask the thread to stop and wait up to ``timeout`` s for it (it ends after at most one frame plus
-        one camera read timeout). Does not close the camera: its owner does."""
-        self._stop.set()
-        thread = self._thread
-        if thread is not None and thread is not threading.current_thread():
-            thread.join(timeout)
-
-    @property
-    def running(self) -> bool:
-        """Whether the worker thread is alive."""
-        return self._thread is not None and self._thread.is_alive()
+        BackgroundLoop.start(self)
 
     # -- status ------------------------------------------------------------------------------------------
 
