@@ -222,10 +222,20 @@ def test_a_watchers_estop_latches_but_it_can_neither_drive_nor_reset(net: Net) -
                        encoding="application/msgpack")
     state = op1.wait_state(lambda s: s.safety.estop_latched, "the viewer's e-stop latched")
     assert state.safety.estop_source == "viewer1" and state.safety.lease_holder == "op1"
+    loop = net.loop("r1")
+    rejected, requests = loop.inbox.counters.snapshot(), loop.inbox.estop_requests
     for _ in range(20):
         viewer.put(reset=True)
-    time.sleep(0.3)
-    assert net.loop("r1").estop.latched
+    # A barrier instead of a sleep: a second e-stop put by the viewer after its resets, on a key it may use,
+    # has reached the edge; the resets, sent before it over the same session and router, had as long.
+    viewer.session.put(keys.estop("r1", "viewer1"), encode_estop(EStopRequest("viewer1", 2.0)),
+                       encoding="application/msgpack")
+    assert wait_for(lambda: loop.inbox.estop_requests > requests), "the viewer's second e-stop never arrived"
+    assert loop.estop.latched
+    # and the router, not the edge, stopped them: none of the viewer's intents reached the edge to be refused
+    # as a non-holder's (which the edge counts: tests/test_edge_control_loop.py, "not_holder")
+    after = loop.inbox.counters.snapshot()
+    assert after["not_holder"] == rejected["not_holder"] and after["identity"] == rejected["identity"]
     assert all(i.console_id != "viewer1" for i in [net.loop("r1").active] if i is not None)
     assert net.loop("r1").inbox.accepted >= accepted  # (op1's keep arriving; none of the viewer's)
     assert "viewer1" not in {s.intent.console_id for s in op1.states if s.intent is not None}
