@@ -141,7 +141,7 @@ def _position_from(obj: dict[str, Any]) -> tuple[float, float] | None:
 def load_run(path: str | Path, *, progress: Any = None) -> RunData:
     """Read a recording into :class:`RunData` (recording/reader.py: tolerant of cut-off files)."""
     from common import keys
-    from recording import KIND_RAW, RecordingSummary, read_recording
+    from recording import KIND_RAW, RecordingSummary, not_a_recording, read_recording
 
     summary = RecordingSummary()
     run = RunData()
@@ -202,7 +202,9 @@ def load_run(path: str | Path, *, progress: Any = None) -> RunData:
         robot = meta.get("robot_id")
         started = meta.get("started_ns", "")
         first_ns = int(started) if started.isdigit() else 0
-    run.robot_id = robot or "?"
+    if robot is None:  # nothing to report on: refused, as tetra replay refuses it
+        raise not_a_recording(path, summary)
+    run.robot_id = robot
     run.zero_ns = first_ns
     run.metadata = summary.metadata
     run.complete = summary.complete
@@ -649,7 +651,11 @@ def main(argv: list[str]) -> int:
     progress = Progress(f"reading {args.recording.name}", enabled=not args.quiet)
     try:
         paths = write_report(args.recording, args.output, progress=progress)
-    except (RecordingError, OSError) as exc:
+    except RecordingError as exc:  # not a recording: refused, as tetra replay refuses it
+        progress.close()
+        print(f"tetra report: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
         progress.close()
         print(f"tetra report: {exc}", file=sys.stderr)
         return 1

@@ -45,7 +45,14 @@ from recording.format import (
     map_header_json,
     restore_payload,
 )
-from recording.reader import RecordedMessage, RecordingSummary, read_recording
+from recording.reader import (
+    RecordedMessage,
+    RecordingSummary,
+    describe_damage,
+    not_a_recording,
+    read_recording,
+    recorded_robot,
+)
 from recording.writer import (
     DEFAULT_CHUNK_SIZE,
     DEFAULT_FLUSH_INTERVAL,
@@ -59,6 +66,6 @@ __all__ = [
     "IMAGE_ENCODING", "KIND_IMAGE", "KIND_IMAGE_HEADER", "KIND_INTENT", "KIND_LIVELINESS", "KIND_MAP",
     "KIND_MAP_HEADER", "KIND_MSGPACK", "KIND_RAW", "KIND_STATE", "MAP_ENCODING", "NOT_WIRE_KINDS", "PROFILE",
     "Progress", "RecordedMessage", "Recorder", "RecordingError", "RecordingSummary", "add_record_argument",
-    "add_zenoh_arguments", "convert", "image_header_json", "json_schemas", "kind_of_key", "map_header_json",
-    "open_recording", "read_recording", "restore_payload", "start_recording", "zenoh_config",
+    "add_zenoh_arguments", "convert", "describe_damage", "image_header_json", "json_schemas", "kind_of_key", "map_header_json",
+    "not_a_recording", "open_recording", "read_recording", "recorded_robot", "restore_payload", "start_recording", "zenoh_config",
 ]

@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import IO, Any
 
+from common import keys
 from recording.format import KIND_RAW, NOT_WIRE_KINDS, RecordingError, restore_payload
 
 
@@ -76,6 +78,49 @@ class _Counted:
         return data
 
 
+def describe_damage(exc: BaseException, offset: int, size: int) -> str:
+    """Why a recording stops being readable at byte ``offset`` of ``size``, in words (not the parser's own).
+
+    The mcap library reports a file cut inside a record as a bare struct or end-of-file error; this says what
+    happened: nothing at all, not an MCAP file, or cut off with so many bytes unreadable.
+    """
+    detail = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+    if size == 0:
+        return "the file is empty (0 bytes): not a recording"
+    if offset == 0 and type(exc).__name__ == "InvalidMagic":
+        return "not an MCAP file (it does not start with the MCAP magic bytes)"
+    if isinstance(exc, struct.error | EOFError) or type(exc).__name__ in ("EndOfFile", "UnexpectedEOF"):
+        return (f"the file is cut off: its last {size - offset} bytes (from byte {offset} of {size}) are an "
+                "incomplete record, as when writing stopped mid-way; everything before them was read")
+    return f"damaged at byte {offset} of {size} ({detail}); everything before it was read"
+
+
+def not_a_recording(path: str | os.PathLike[str], summary: RecordingSummary) -> RecordingError:
+    """The error for a file read to its end (``summary``) without finding a robot: empty or not a recording."""
+    why = f": {summary.error}" if summary.error else ""
+    return RecordingError(f"{os.fspath(path)}: no robot id in the recording (empty or not a tetra recording){why}")
+
+
+def recorded_robot(path: str | os.PathLike[str]) -> tuple[str, int]:
+    """(robot id, time zero in ns since the epoch) of a recording, reading only its start.
+
+    The robot id is the recorder's metadata, else the first message's key; time zero is the earlier of the
+    recording's start and its first message. Raises :class:`RecordingError` for a file that is not a tetra
+    recording (empty, not MCAP, no robot), saying why in words: ``tetra replay``, ``tetra report`` and
+    ``tetra report --foxglove`` refuse it with this message.
+    """
+    summary = RecordingSummary()
+    first = next(iter(read_recording(path, summary=summary)), None)
+    meta = summary.metadata.get("tetra.recording", {})
+    robot = meta.get("robot_id") or (keys.robot_id_from_key(first.key) if first is not None else None)
+    if robot is None:
+        raise not_a_recording(path, summary)
+    candidates = [int(meta["started_ns"])] if meta.get("started_ns", "").isdigit() else []
+    if first is not None:
+        candidates.append(first.log_time)
+    return robot, min(candidates, default=0)
+
+
 def read_recording(
     path: str | os.PathLike[str],
     *,
@@ -118,7 +163,7 @@ def read_recording(
                 break
             except Exception as exc:  # any damage (short read, CRC, zstd, struct) ends the readable part
                 summary.truncated_at = last_good
-                summary.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+                summary.error = describe_damage(exc, last_good, summary.size)
                 break
             last_good = counted.offset
             if isinstance(record, Chunk):

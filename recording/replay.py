@@ -33,7 +33,7 @@ import msgpack
 from common import keys
 from recording.cli import Progress, add_zenoh_arguments, zenoh_config
 from recording.format import KIND_IMAGE, KIND_INTENT, KIND_MAP, KIND_STATE, RecordingError
-from recording.reader import RecordedMessage, RecordingSummary, read_recording
+from recording.reader import RecordedMessage, RecordingSummary, read_recording, recorded_robot
 
 log = logging.getLogger("tetra.replay")
 
@@ -127,20 +127,11 @@ class Replayer:
     # -- helpers ----------------------------------------------------------------------------------------
 
     def _origin(self) -> tuple[str, int]:
-        """(recorded robot id, time zero in ns): the earlier of the recording's start and its first message."""
-        summary = RecordingSummary()
-        first: RecordedMessage | None = None
-        for message in read_recording(self.path, summary=summary):
-            first = message
-            break
-        meta = summary.metadata.get("tetra.recording", {})
-        robot = meta.get("robot_id") or (keys.robot_id_from_key(first.key) if first else None)
-        if robot is None:
-            raise ReplayError(f"{self.path}: no robot id in the recording (empty or not a tetra recording)")
-        candidates = [int(meta["started_ns"])] if meta.get("started_ns", "").isdigit() else []
-        if first is not None:
-            candidates.append(first.log_time)
-        return robot, min(candidates, default=0)
+        """(recorded robot id, time zero in ns): :func:`recording.reader.recorded_robot`."""
+        try:
+            return recorded_robot(self.path)
+        except RecordingError as exc:
+            raise ReplayError(str(exc)) from None
 
     def _publisher(self, message: RecordedMessage, key: str) -> Any:
         pub = self._publishers.get(key)

@@ -181,6 +181,29 @@ def test_cli_refuses_a_missing_file(tmp_path: Path) -> None:
 # --- issue 17: what a user tried and found ----------------------------------------------------------------
 
 
+@pytest.mark.parametrize("content", [b"", b"this is not an MCAP file\n" * 20], ids=["empty", "not-mcap"])
+def test_report_refuses_a_file_that_is_not_a_recording(tmp_path: Path, content: bytes,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "run.mcap"
+    path.write_bytes(content)
+    out = tmp_path / "report"
+    assert main([str(path), "-o", str(out), "-q"]) == 2  # as tetra replay refuses it
+    err = capsys.readouterr().err
+    assert "not a tetra recording" in err
+    assert ("empty" in err) if not content else ("not an MCAP file" in err)
+    assert not out.exists()  # no empty figures
+
+
+def test_a_file_missing_its_last_byte_says_what_happened(recording: Path, tmp_path: Path) -> None:
+    cut = tmp_path / "cut.mcap"
+    blob = recording.read_bytes()
+    cut.write_bytes(blob[:-1])
+    run = load_run(cut)
+    assert len(run.st_t) == len(load_run(recording).st_t)  # every message is still there
+    text = dict(summary_figures(run))["file"]
+    assert "cut off" in text and "incomplete record" in text and "unpack" not in text
+
+
 def drive(t_end: float, *, intents: tuple[float, float] | None = None, rest_until: float = 0.0,
           watchdog: list[tuple[float, bool]] | None = None, pose: Any = None) -> list[tuple[float, str, bytes]]:
     """States at 20 Hz over [0, t_end) (mode rest before ``rest_until``, forward after; the watchdog flag from
