@@ -151,16 +151,20 @@ class Robot:
         self._thread.join()
 
 
-def depth_image_cost(frames: list[np.ndarray]) -> None:
-    """What a foxglove.RawImage 16UC1 depth image per map costs a recording next to the compact map: CPU per map
-    (decode the map, Z = f B / d in mm, protobuf encode) and bytes per map, raw and in zstd chunks of 64 maps
-    (as the recorder's chunks are compressed; level 3 is the mcap library's zstd default)."""
+def recording_cost(frames: list[np.ndarray]) -> None:
+    """What ``tetra record``'s Foxglove images cost a recording, per message, next to the wire bytes it keeps
+    anyway: a foxglove.RawImage 16UC1 depth image per map (decode the map, Z = f B / d in mm, protobuf encode:
+    recording/wellknown.py ``depth_image_message``) and a foxglove.CompressedImage per camera image (check and
+    strip the image message's header, protobuf: ``compressed_image_message``). CPU per message (process time,
+    median of 5 rounds, against the recorder's own conversion of the same message, ``convert`` without them, in
+    the same run) and bytes per message, raw and in zstd chunks of 64 messages (as the recorder's chunks are
+    compressed; level 3 is the mcap library's zstd default)."""
+    import cv2
     import zstandard
-    from foxglove.messages import RawImage
 
-    from common.mapcodec import decode_codes
-    from viewer.foxglove_messages import depth_image
-    from viewer.scene import depth_image_mm
+    from common.imagemsg import CODEC_JPEG, LAYOUT_LEFT_RECTIFIED, ImageHeader, pack_image
+    from recording.format import KIND_IMAGE, KIND_MAP, convert
+    from recording.wellknown import compressed_image_message, depth_image_message
 
     compact = [
         encode_map(
@@ -177,38 +181,57 @@ def depth_image_cost(frames: list[np.ndarray]) -> None:
         )
         for k, f in enumerate(frames)
     ]
-    rounds = 5
-    t0 = time.process_time()
-    images: list[bytes] = []
-    for _ in range(rounds):
-        images = []
-        for message in compact:
-            header, codes = decode_codes(message)
-            images.append(depth_image(header, depth_image_mm(header, codes), 0).encode())
-    per_map = (time.process_time() - t0) / (rounds * len(compact)) * 1e3
-    n = len(compact)
+    h, w = frames[0].shape
+    pictures = []
+    for k, f in enumerate(frames):  # a grey 320x240 scene (the disparity frames, stretched), JPEG 50 as the edge
+        grey = cv2.normalize(f, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+        ok, jpeg = cv2.imencode(".jpg", grey, [cv2.IMWRITE_JPEG_QUALITY, 50])
+        assert ok
+        header = ImageHeader(codec=CODEC_JPEG, quality=50, layout=LAYOUT_LEFT_RECTIFIED, channels=1, width=w,
+                             height=h, rate=15.0, sequence=k, capture_time=0.0, index=k)
+        pictures.append(pack_image(header, jpeg.tobytes()))
+
+    def per_message(fn: Any, messages: list[bytes]) -> tuple[float, list[Any]]:
+        times, out = [], []
+        for _ in range(5):
+            t0 = time.process_time()
+            out = [fn(m) for m in messages]
+            times.append((time.process_time() - t0) / len(messages) * 1e3)
+        return float(np.median(times)), out
+
     chunk = zstandard.ZstdCompressor(level=3)
-    sizes = {
-        "compact map (on the wire)": (sum(map(len, compact)) / n, len(chunk.compress(b"".join(compact))) / n),
-        "foxglove.RawImage 16UC1 mm": (sum(map(len, images)) / n, len(chunk.compress(b"".join(images))) / n),
-    }
-    assert RawImage.get_schema().name == "foxglove.RawImage"
-    print(f"recording a depth image next to each map ({frames[0].shape[1]}x{frames[0].shape[0]}, {n} maps):")
-    print(
-        f"  CPU: {per_map:.2f} ms per map (decode + depth in mm + protobuf), {per_map * 15 / 10:.1f} % of a core"
-        f" at 15 maps/s, {per_map * 60 / 10:.1f} % at 60"
-    )
-    for name, (raw, zst) in sizes.items():
-        print(f"  {name:28s} {raw / 1e3:7.1f} kB per map, {zst / 1e3:7.1f} kB in zstd-3 chunks")
+
+    def sizes(blobs: list[bytes]) -> tuple[float, float]:
+        return sum(map(len, blobs)) / len(blobs) / 1e3, len(chunk.compress(b"".join(blobs))) / len(blobs) / 1e3
+
+    base_map, _ = per_message(lambda m: convert(KIND_MAP, m), compact)
+    depth_ms, depth = per_message(lambda m: depth_image_message(m, 0), compact)
+    base_img, _ = per_message(lambda m: convert(KIND_IMAGE, m), pictures)
+    comp_ms, comp = per_message(lambda m: compressed_image_message(m, 0), pictures)
+    assert all(d is not None for d in depth) and all(c is not None for c in comp)
+    print(f"tetra record's Foxglove images ({w}x{h}, {len(compact)} maps and images; load average "
+          f"{os.getloadavg()[0]:.1f}):")
+    print("| message | CPU per message | of a core at 15/s | bytes raw | in zstd-3 chunks |")
+    print("| --- | --- | --- | --- | --- |")
+    rows = [
+        ("compact map (kept anyway): its conversion", base_map, compact),
+        ("+ foxglove.RawImage 16UC1 mm per map", depth_ms, depth),
+        ("camera image (kept anyway): its conversion", base_img, pictures),
+        ("+ foxglove.CompressedImage per image", comp_ms, comp),
+    ]
+    for name, ms, blobs in rows:
+        raw, zst = sizes(blobs)
+        print(f"| {name} | {ms:.3f} ms | {ms * 15 / 10:.2f} % | {raw:.1f} kB | {zst:.1f} kB |")
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=15.0, help="length of each phase (s)")
-    parser.add_argument("--depth-cost-only", action="store_true", help="only the recording cost of depth images")
+    parser.add_argument("--recording-cost-only", action="store_true",
+                        help="only what tetra record's Foxglove images cost a recording")
     args = parser.parse_args()
-    depth_image_cost(maps(64))
-    if args.depth_cost_only:
+    recording_cost(maps(64))
+    if args.recording_cost_only:
         return 0
     import zenoh
 

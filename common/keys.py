@@ -1,4 +1,4 @@
-"""Zenoh key expressions: the one place that spells them.
+"""Zenoh key expressions, and the encodings of their payloads: the one place that spells them.
 
 Every robot lives under its own namespace ``tetra/<robot_id>/``, so several robots share one Zenoh
 network without seeing each other's commands. Robot ids are restricted to characters that cannot
@@ -11,6 +11,13 @@ import re
 from typing import Final
 
 ROOT: Final = "tetra"
+
+MSGPACK_ENCODING: Final = "application/msgpack"
+"""Zenoh encoding of every msgpack message: intents, e-stops, state, sim pose, image feedback, query replies."""
+MAP_ENCODING: Final = "application/x-tetra-mapcodec"
+"""Zenoh encoding of the disparity maps: the binary format of common/mapcodec.py, not msgpack."""
+IMAGE_ENCODING: Final = "application/x-tetra-image"
+"""Zenoh encoding of the camera images: common/imagemsg.py's header, then a JPEG, WebP or PNG file."""
 _ROBOT_ID = re.compile(r"[A-Za-z0-9_-]{1,64}\Z")  # \Z, not $: "$" would let a trailing newline in
 
 
@@ -131,3 +138,14 @@ def robot_id_from_key(key: str) -> str | None:
     if len(parts) >= 2 and parts[0] == ROOT and _ROBOT_ID.match(parts[1]):
         return parts[1]
     return None
+
+
+def encoding_of(key: str) -> str:
+    """The documented Zenoh encoding of a payload on a robot's ``key`` (docs/protocol.md): maps and camera images
+    have their own formats, every other message is msgpack."""
+    robot_id = robot_id_from_key(key)
+    if robot_id is not None and key == disparity(robot_id):
+        return MAP_ENCODING
+    if robot_id is not None and key == image(robot_id):
+        return IMAGE_ENCODING
+    return MSGPACK_ENCODING

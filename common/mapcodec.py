@@ -404,6 +404,24 @@ def depth_m(header: MapHeader, disparity: NDArray[np.float32]) -> NDArray[np.flo
     return z.astype(np.float32, copy=False)
 
 
+DEPTH_MAX_MM: Final = 65535
+"""The largest depth a 16-bit image in mm can carry (65.5 m, far beyond the camera's range)."""
+
+
+def depth_image_mm(header: MapHeader, codes: NDArray[np.uint16]) -> NDArray[np.uint16]:
+    """The map's depth Z = f B / d as uint16 millimetres (rounded), 0 where there is no disparity: the 16UC1
+    depth image of REP 118 that Foxglove and RViz colour-map (the Foxglove bridge and recordings send it).
+
+    Depths beyond 65.535 m saturate at :data:`DEPTH_MAX_MM`; the stereo pair resolves far less than 1 mm at
+    any depth it measures, so the rounding loses nothing it knows.
+    """
+    z = depth_m(header, codes_to_disparity(header, codes))
+    mm = np.rint(np.nan_to_num(z, nan=0.0) * 1000.0)
+    out: NDArray[np.uint16] = np.clip(mm, 0.0, DEPTH_MAX_MM).astype(np.uint16)
+    out[(mm < 1.0) & (mm > 0.0)] = 1  # a valid depth never reads as "no data"
+    return out
+
+
 # -- internals ---------------------------------------------------------------------------------------
 
 

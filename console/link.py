@@ -56,8 +56,7 @@ from kit.zenoh import zenoh_config as kit_zenoh_config
 
 log = logging.getLogger(__name__)
 
-MSGPACK = "application/msgpack"
-"""Zenoh encoding of every msgpack message (docs/protocol.md)."""
+MSGPACK = keys.MSGPACK_ENCODING
 
 REOPEN_INTERVAL = 1.0
 """s. Wait between attempts to open a Zenoh session that failed to open."""
@@ -329,7 +328,7 @@ class ZenohLink:
             ]
             self._token = session.liveliness().declare_token(keys.console_liveliness(self.robot_id, self.console_id))
             self._image_feedback = session.declare_publisher(
-                keys.image_feedback(self.robot_id), congestion_control=zenoh.CongestionControl.DROP
+                keys.image_feedback(self.robot_id), encoding=MSGPACK, congestion_control=zenoh.CongestionControl.DROP
             )
         except Exception:
             session.close()

@@ -161,7 +161,7 @@ def load_run(path: str | Path, *, progress: Any = None) -> RunData:
         run.end_s = max(run.end_s, t)
         if message.on_wire:
             run.counts[message.key + ("#raw" if message.kind == KIND_RAW else "")] += 1
-        if message.kind in (KIND_RAW, "liveliness", "map", "image"):  # binary or nothing to plot
+        if message.kind in (KIND_RAW, "liveliness", "map", "image", "depth_image", "compressed_image"):  # binary
             continue
         obj = message.json()
         suffix = message.key.split("/", 2)[2] if message.key.count("/") >= 2 else message.key
@@ -635,11 +635,17 @@ def main(argv: list[str]) -> int:
     """Entry point of ``tetra report run.mcap -o report/``."""
     parser = argparse.ArgumentParser(prog="tetra report", description=__doc__.splitlines()[0])
     parser.add_argument("recording", type=Path, help="MCAP file written by tetra record / --record")
-    parser.add_argument("-o", "--output", type=Path, required=True, help="directory for the figures and index.md")
+    parser.add_argument("-o", "--output", type=Path, help="directory for the figures and index.md")
+    parser.add_argument("--foxglove", type=Path, metavar="OUT.mcap",
+                        help="instead of figures: write the live bridge's Foxglove channels (3D scene, depth images, "
+                             "plots) computed from the recording to a new MCAP file (docs/foxglove.md)")
+    parser.add_argument("--overwrite", action="store_true", help="with --foxglove: replace an existing file")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--contact-sheet", type=Path, metavar="FILE.png",
                         help="also write a contact sheet: recorded camera frames beside the depth map of each frame")
     args = parser.parse_args(argv)
+    if (args.output is None) == (args.foxglove is None):
+        parser.error("give -o DIR for the figures or --foxglove OUT.mcap")
     try:
         from recording import Progress, RecordingError
     except ImportError as exc:
@@ -649,6 +655,8 @@ def main(argv: list[str]) -> int:
         print(f"tetra report: {args.recording}: no such recording", file=sys.stderr)
         return 2
     progress = Progress(f"reading {args.recording.name}", enabled=not args.quiet)
+    if args.foxglove is not None:
+        return _export_main(args, progress)
     try:
         paths = write_report(args.recording, args.output, progress=progress)
     except RecordingError as exc:  # not a recording: refused, as tetra replay refuses it
@@ -673,5 +681,34 @@ def main(argv: list[str]) -> int:
             print(f"tetra report: no contact sheet: {exc}", file=sys.stderr)
             return 1
     print(f"tetra report: wrote {len(paths)} files to {args.output}/ (open {args.output / 'index.md'})",
+          file=sys.stderr)
+    return 0
+
+
+def _export_main(args: Any, progress: Any) -> int:
+    """``tetra report run.mcap --foxglove OUT.mcap`` (viewer/export.py)."""
+    from recording import RecordingError
+
+    try:
+        from viewer.export import export_foxglove
+
+        result = export_foxglove(args.recording, args.foxglove, overwrite=args.overwrite, progress=progress)
+    except RecordingError as exc:  # not a recording: refused, as tetra replay refuses it
+        progress.close()
+        print(f"tetra report: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # the output exists (without --overwrite), or cannot be written
+        progress.close()
+        print(f"tetra report: {args.foxglove}: {exc}", file=sys.stderr)
+        return 1
+    except ImportError as exc:
+        progress.close()
+        print(f"tetra report: --foxglove needs foxglove-sdk (pip install 'tetra-teleop[foxglove]'): {exc}",
+              file=sys.stderr)
+        return 2
+    progress.close()
+    s = result.stats
+    print(f"tetra report: wrote {args.foxglove} ({s.states} states, {s.maps} maps, {s.images} images, {s.poses} "
+          f"poses, {s.intents} intents; {s.errors} unusable) - open it in Foxglove with deploy/foxglove/tetra.json",
           file=sys.stderr)
     return 0

@@ -25,6 +25,8 @@ from recording.cli import (
 from recording.format import (
     FORMAT_VERSION,
     IMAGE_ENCODING,
+    KIND_COMPRESSED,
+    KIND_DEPTH,
     KIND_IMAGE,
     KIND_IMAGE_HEADER,
     KIND_INTENT,
@@ -33,11 +35,13 @@ from recording.format import (
     KIND_MAP_HEADER,
     KIND_MSGPACK,
     KIND_RAW,
+    KIND_SIM_POSE,
     KIND_STATE,
     MAP_ENCODING,
     NOT_WIRE_KINDS,
     PROFILE,
     RecordingError,
+    channel_of,
     convert,
     image_header_json,
     json_schemas,
@@ -63,9 +67,10 @@ from recording.writer import (
 
 __all__ = [
     "DEFAULT_CHUNK_SIZE", "DEFAULT_FLUSH_INTERVAL", "DEFAULT_QUEUE_BYTES", "DEFAULT_QUEUE_ITEMS", "FORMAT_VERSION",
-    "IMAGE_ENCODING", "KIND_IMAGE", "KIND_IMAGE_HEADER", "KIND_INTENT", "KIND_LIVELINESS", "KIND_MAP",
-    "KIND_MAP_HEADER", "KIND_MSGPACK", "KIND_RAW", "KIND_STATE", "MAP_ENCODING", "NOT_WIRE_KINDS", "PROFILE",
-    "Progress", "RecordedMessage", "Recorder", "RecordingError", "RecordingSummary", "add_record_argument",
-    "add_zenoh_arguments", "convert", "describe_damage", "image_header_json", "json_schemas", "kind_of_key", "map_header_json",
-    "not_a_recording", "open_recording", "read_recording", "recorded_robot", "restore_payload", "start_recording", "zenoh_config",
+    "IMAGE_ENCODING", "KIND_COMPRESSED", "KIND_DEPTH", "KIND_IMAGE", "KIND_IMAGE_HEADER", "KIND_INTENT",
+    "KIND_LIVELINESS", "KIND_MAP", "KIND_MAP_HEADER", "KIND_MSGPACK", "KIND_RAW", "KIND_SIM_POSE", "KIND_STATE",
+    "MAP_ENCODING", "NOT_WIRE_KINDS", "PROFILE", "Progress", "RecordedMessage", "Recorder", "RecordingError",
+    "RecordingSummary", "add_record_argument", "add_zenoh_arguments", "channel_of", "convert", "describe_damage",
+    "image_header_json", "json_schemas", "kind_of_key", "map_header_json", "not_a_recording", "open_recording",
+    "read_recording", "recorded_robot", "restore_payload", "start_recording", "zenoh_config",
 ]

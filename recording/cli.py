@@ -175,6 +175,9 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--queue-mb", type=float, default=DEFAULT_QUEUE_BYTES / 2**20, metavar="MB",
                         help="bound of the receive queue; beyond it messages are dropped and counted")
     parser.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
+    parser.add_argument("--no-foxglove-images", action="store_true",
+                        help="do not add, beside each map and camera image, its depth image (foxglove.RawImage) and "
+                             "picture (foxglove.CompressedImage) that Foxglove shows: about 1 ms of CPU per map")
     parser.add_argument("-q", "--quiet", action="store_true", help="no periodic status line")
     add_zenoh_arguments(parser)
     args = parser.parse_args(argv)
@@ -187,7 +190,8 @@ def main(argv: list[str]) -> int:
         recorder = Recorder(args.output, args.robot, overwrite=args.overwrite, chunk_size=args.chunk_size * 1024,
                             flush_interval=args.flush_interval, fsync=not args.no_fsync,
                             queue_bytes=int(args.queue_mb * 2**20), compression=args.compression,
-                            metadata={"command": "tetra record " + " ".join(argv)})
+                            metadata={"command": "tetra record " + " ".join(argv)},
+                            well_known=not args.no_foxglove_images)
         recorder.open()  # file errors before touching the network
     except (ValueError, RecordingError) as exc:
         print(f"tetra record: {exc}", file=sys.stderr)

@@ -17,7 +17,12 @@ none of them guesses a field name:
   base64 on the robot, exact for replay, and the header (nearest obstacle, valid fraction, sequence,
   capture time) plots in Foxglove. docs/recording.md gives the measured alternatives (base64 inside JSON,
   a foxglove.CompressedImage PNG per map) and why they are not the default.
-- Any other msgpack map (``sim/pose``, future keys) is written as JSON (schema inferred loosely).
+- ``sim/pose`` is validated with common/sim_pose.py and written as JSON under its real schema ``tetra.SimPose``;
+  a pose in another form goes to the generic channel. Any other msgpack map (future keys) is written as JSON
+  (schema ``tetra.Message``).
+- With ``well_known`` (``tetra record``'s default, not the edge's), each map's depth image and each camera
+  image's picture are added in Foxglove's schemas on ``<key>#depth`` (``foxglove.RawImage``) and
+  ``<key>#compressed`` (``foxglove.CompressedImage``), recording/wellknown.py; they are not wire messages.
 - Messages that fail validation, or do not convert to JSON exactly, are kept byte for byte on a channel
   with topic ``<key>#raw`` (schema ``tetra.RawMessage``: reason, error, base64 payload). Nothing on the
   robot's keys is lost because it is malformed: that is exactly what one wants to look at afterwards.
@@ -38,6 +43,7 @@ from typing import Any, Final
 import msgpack
 
 from common import keys, protocol
+from common.sim_pose import SIM_POSE_SCHEMA, SimPoseError, decode_sim_pose
 
 PROFILE: Final = "tetra"
 """MCAP header profile."""
@@ -54,7 +60,12 @@ KIND_IMAGE_HEADER: Final = "image_header"
 KIND_MSGPACK: Final = "msgpack"
 KIND_RAW: Final = "raw"
 KIND_LIVELINESS: Final = "liveliness"
-_JSON_KINDS: Final = (KIND_INTENT, KIND_STATE, KIND_MSGPACK)
+KIND_SIM_POSE: Final = "sim_pose"
+KIND_DEPTH: Final = "depth_image"
+"""A map's depth image as ``foxglove.RawImage`` on ``<key>#depth`` (recording/wellknown.py)."""
+KIND_COMPRESSED: Final = "compressed_image"
+"""A camera image's picture as ``foxglove.CompressedImage`` on ``<key>#compressed``."""
+_JSON_KINDS: Final = (KIND_INTENT, KIND_STATE, KIND_MSGPACK, KIND_SIM_POSE)
 """Kinds whose JSON message *is* the msgpack wire map."""
 _B64_KINDS: Final = (KIND_RAW,)
 """Kinds whose JSON message carries the wire bytes in base64 field ``payload``."""
@@ -65,7 +76,9 @@ IMAGE_ENCODING: Final = "tetra-image"
 _BINARY_KINDS: Final = {KIND_MAP: MAP_ENCODING, KIND_IMAGE: IMAGE_ENCODING}
 """Kinds kept as their exact wire bytes, with their MCAP message encoding."""
 _HEADER_KINDS: Final = (KIND_MAP_HEADER, KIND_IMAGE_HEADER)
-NOT_WIRE_KINDS: Final = (KIND_LIVELINESS, *_HEADER_KINDS)
+_WELL_KNOWN_KINDS: Final = {KIND_DEPTH: "foxglove.RawImage", KIND_COMPRESSED: "foxglove.CompressedImage"}
+"""Kinds derived from a wire message in one of Foxglove's well-known (protobuf) schemas -> the schema name."""
+NOT_WIRE_KINDS: Final = (KIND_LIVELINESS, *_HEADER_KINDS, *_WELL_KNOWN_KINDS)
 """Kinds that record something about the traffic rather than a message that was on the wire."""
 
 
@@ -156,6 +169,7 @@ def json_schemas() -> dict[str, bytes]:
              "properties": {"header": {"type": ["object", "null"], "description": "common/imagemsg.py ImageHeader"},
                             "header_error": {"type": ["string", "null"]}, "size": {"type": "integer"}}},
             "tetra.ImageHeader", "The header of a camera image on <key> (size in bytes); error if unreadable"),
+        "tetra.SimPose": json.dumps(SIM_POSE_SCHEMA, indent=1).encode(),
         "tetra.Message": _titled({"type": "object"}, "tetra.Message",
                                  "A msgpack map on a robot key without a published schema, as JSON"),
         "tetra.RawMessage": _titled(
@@ -172,7 +186,20 @@ def json_schemas() -> dict[str, bytes]:
 _SCHEMA_OF_KIND: Final = {KIND_INTENT: "tetra.Intent", KIND_STATE: "tetra.RobotState",
                           KIND_MAP_HEADER: "tetra.MapHeader", KIND_IMAGE_HEADER: "tetra.ImageHeader",
                           KIND_MSGPACK: "tetra.Message",
-                          KIND_RAW: "tetra.RawMessage", KIND_LIVELINESS: "tetra.Liveliness"}
+                          KIND_RAW: "tetra.RawMessage", KIND_LIVELINESS: "tetra.Liveliness",
+                          KIND_SIM_POSE: "tetra.SimPose", **_WELL_KNOWN_KINDS}
+
+
+_TOPIC_SUFFIX: Final = {KIND_RAW: "#raw", KIND_MAP_HEADER: "#header", KIND_IMAGE_HEADER: "#header",
+                        KIND_DEPTH: "#depth", KIND_COMPRESSED: "#compressed"}
+
+
+def channel_of(kind: str, key: str) -> tuple[str, str, str | None]:
+    """(MCAP topic, message encoding, schema name or None) of the channel that records ``kind`` messages of ``key``."""
+    if kind in _BINARY_KINDS:
+        return key, _BINARY_KINDS[kind], None
+    encoding = "protobuf" if kind in _WELL_KNOWN_KINDS else "json"
+    return key + _TOPIC_SUFFIX.get(kind, ""), encoding, _SCHEMA_OF_KIND[kind]
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -253,6 +280,8 @@ def kind_of_key(key: str, robot_id: str) -> str:
         return KIND_MAP
     if key == keys.image(robot_id):
         return KIND_IMAGE
+    if key == keys.sim_pose(robot_id):
+        return KIND_SIM_POSE
     return KIND_MSGPACK
 
 
@@ -260,11 +289,14 @@ def _raw(reason: str, error: str | None, payload: bytes) -> tuple[str, bytes]:
     return KIND_RAW, _dumps({"reason": reason, "error": error, "size": len(payload), "payload": _b64(payload)})
 
 
-def convert(kind: str, payload: bytes) -> list[tuple[str, bytes]]:
+def convert(kind: str, payload: bytes, *, well_known: bool = False, log_time: int = 0) -> list[tuple[str, bytes]]:
     """One sample -> the (kind, data) messages to write. Never raises for bad payloads: they become raw.
 
-    A map or a camera image gives two: its wire bytes as they are, and its header as JSON. Anything else gives
-    one JSON message: the wire map, or a raw record of a payload that is invalid or not exactly JSON-convertible.
+    A map or a camera image gives two: its wire bytes as they are, and its header as JSON; with ``well_known``
+    a third in a Foxglove schema (recording/wellknown.py, stamped ``log_time``): the map's depth image
+    (``foxglove.RawImage``) or the image's picture (``foxglove.CompressedImage``); a message that does not
+    decode gets none. Anything else gives one JSON message: the wire map, or a raw record of a payload that is
+    invalid or not exactly JSON-convertible.
     """
     if kind == KIND_IMAGE:
         try:
@@ -272,17 +304,32 @@ def convert(kind: str, payload: bytes) -> list[tuple[str, bytes]]:
             problem = None
         except ValueError as exc:
             image, problem = None, str(exc)
-        return [(KIND_IMAGE, payload), (KIND_IMAGE_HEADER, _dumps({"header": image, "header_error": problem,
-                                                                   "size": len(payload)}))]
+        out = [(KIND_IMAGE, payload), (KIND_IMAGE_HEADER, _dumps({"header": image, "header_error": problem,
+                                                                  "size": len(payload)}))]
+        if well_known and image is not None:
+            from recording.wellknown import compressed_image_message
+
+            _add(out, KIND_COMPRESSED, compressed_image_message(payload, log_time))
+        return out
     if kind == KIND_MAP:
         try:
             header: dict[str, Any] | None = map_header_json(payload)
             error = None
         except (ValueError, struct.error) as exc:
             header, error = None, str(exc)
-        return [(KIND_MAP, payload), (KIND_MAP_HEADER, _dumps({"header": header, "header_error": error,
-                                                               "size": len(payload)}))]
+        out = [(KIND_MAP, payload), (KIND_MAP_HEADER, _dumps({"header": header, "header_error": error,
+                                                              "size": len(payload)}))]
+        if well_known and header is not None:
+            from recording.wellknown import depth_image_message
+
+            _add(out, KIND_DEPTH, depth_image_message(payload, log_time))
+        return out
     return [_convert_one(kind, payload)]
+
+
+def _add(out: list[tuple[str, bytes]], kind: str, data: bytes | None) -> None:
+    if data is not None:
+        out.append((kind, data))
 
 
 _STATE_SHAPE: dict[str, type] = {}
@@ -331,6 +378,11 @@ def _convert_one(kind: str, payload: bytes) -> tuple[str, bytes]:
         return _raw("undecodable", f"{type(exc).__name__}: {exc}", payload)
     if not isinstance(obj, dict):
         return _raw("not_a_map", f"top level is {type(obj).__name__}", payload)
+    if kind == KIND_SIM_POSE:  # only a valid SimPose goes on the channel whose schema says so
+        try:
+            decode_sim_pose(payload)
+        except SimPoseError:
+            kind = KIND_MSGPACK  # another form of pose (an older or foreign publisher): the generic channel
     if kind == KIND_STATE:
         problem = _check_state_shape(obj)
         if problem is not None:

@@ -142,8 +142,6 @@ class Replayer:
             # BLOCK, because whoever replays as fast as possible wants every message.
             congestion = zenoh.CongestionControl.BLOCK if self.block else zenoh.CongestionControl.DROP
             options: dict[str, Any] = {"congestion_control": congestion}
-            if message.encoding:
-                options["encoding"] = zenoh.Encoding(message.encoding)
             # The quality of service the edge uses (robot_edge/transport.py): maps low, never queued.
             if message.kind == KIND_MAP:
                 options["priority"] = zenoh.Priority.DATA_LOW
@@ -151,7 +149,9 @@ class Replayer:
                 options["priority"] = zenoh.Priority.BACKGROUND
             else:
                 options.update(priority=zenoh.Priority.INTERACTIVE_HIGH, express=True)
-            pub = self.session.declare_publisher(key, **options)
+            # The recorded sample's encoding; the documented one of its key if the recording has none.
+            encoding = message.encoding or keys.encoding_of(message.key)
+            pub = self.session.declare_publisher(key, encoding=zenoh.Encoding(encoding), **options)
             self._publishers[key] = pub
         return pub
 
@@ -169,7 +169,7 @@ class Replayer:
 
         def reply(query: Any) -> None:
             try:
-                query.reply(selector, payload)
+                query.reply(selector, payload, encoding=keys.MSGPACK_ENCODING)
             except Exception as exc:  # a query that went away; never let Zenoh swallow it silently
                 log.debug("reply to %s failed: %s", selector, exc)
 

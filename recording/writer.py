@@ -46,9 +46,6 @@ import msgpack
 
 from common import keys, protocol
 from recording.format import (
-    _BINARY_KINDS,
-    _HEADER_KINDS,
-    _SCHEMA_OF_KIND,
     FORMAT_VERSION,
     KIND_LIVELINESS,
     KIND_RAW,
@@ -56,10 +53,12 @@ from recording.format import (
     RecordingError,
     _b64,
     _dumps,
+    channel_of,
     convert,
     json_schemas,
     kind_of_key,
 )
+from recording.wellknown import COMPRESSED_SCHEMA_NAME, DEPTH_SCHEMA_NAME, schema_record
 
 log = logging.getLogger("tetra.record")
 
@@ -159,6 +158,7 @@ class Recorder:
         queue_items: int = DEFAULT_QUEUE_ITEMS,
         compression: str = "zstd",
         metadata: Mapping[str, str] | None = None,
+        well_known: bool = False,
     ) -> None:
         self.robot_id = keys.check_robot_id(robot_id)
         if not 1024 <= chunk_size <= 64 * 1024 * 1024:
@@ -178,6 +178,9 @@ class Recorder:
         self._queue_items_max = queue_items
         self._compression = compression
         self._metadata = dict(metadata or {})
+        self.well_known = bool(well_known)
+        """Also write each map's depth image and each camera image's picture in Foxglove's schemas (see
+        :func:`recording.format.convert`): ``tetra record`` does by default, the edge's ``--record`` does not."""
         self.path: str | None = None if hasattr(output, "write") else os.fspath(output)
 
         self._lock = threading.Lock()
@@ -225,6 +228,12 @@ class Recorder:
         except ImportError as exc:
             raise RecordingError(f"recording needs the 'mcap' package (pip install 'tetra-teleop[record]'): {exc}") \
                 from None
+        if self.well_known:
+            try:
+                import foxglove.messages  # noqa: F401
+            except ImportError as exc:
+                raise RecordingError("Foxglove images in the recording need foxglove-sdk (pip install "
+                                     f"'tetra-teleop[foxglove]'), or leave them out: {exc}") from None
         if self.path is not None:
             try:
                 self._stream = open(self.path, "wb" if self._overwrite else "xb")  # noqa: SIM115 (kept open)
@@ -248,6 +257,10 @@ class Recorder:
             self._writer.start(profile=PROFILE, library=f"tetra-teleop recorder {FORMAT_VERSION}")
             for name, data in json_schemas().items():
                 self._schema_ids[name] = self._writer.register_schema(name=name, encoding="jsonschema", data=data)
+            if self.well_known:
+                for name in (DEPTH_SCHEMA_NAME, COMPRESSED_SCHEMA_NAME):
+                    encoding, data = schema_record(name)
+                    self._schema_ids[name] = self._writer.register_schema(name=name, encoding=encoding, data=data)
             self._started_ns = self._clock()
             meta = {"format_version": str(FORMAT_VERSION), "robot_id": self.robot_id,
                     "started_ns": str(self._started_ns),
@@ -501,11 +514,11 @@ class Recorder:
     def _channel(self, kind: str, key: str, encoding: str) -> int:
         ident = self._channels.get((kind, key))
         if ident is None:
-            topic = f"{key}#raw" if kind == KIND_RAW else f"{key}#header" if kind in _HEADER_KINDS else key
-            schema = 0 if kind in _BINARY_KINDS else self._schema_ids[_SCHEMA_OF_KIND[kind]]
+            topic, message_encoding, schema_name = channel_of(kind, key)
+            schema = 0 if schema_name is None else self._schema_ids[schema_name]
             # The Zenoh encoding of the key's first sample, so a replay publishes with the same one.
             ident = self._writer.register_channel(
-                topic=topic, message_encoding=_BINARY_KINDS.get(kind, "json"), schema_id=schema,
+                topic=topic, message_encoding=message_encoding, schema_id=schema,
                 metadata={"key": key, "kind": kind, "zenoh_encoding": encoding})
             self._channels[(kind, key)] = ident
         return int(ident)
@@ -516,7 +529,8 @@ class Recorder:
             self.counters.lost += 1
             return
         alive = kind == KIND_LIVELINESS
-        records = [(kind, _dumps({"alive": payload == b"\x01"}))] if alive else convert(kind, payload)
+        records = ([(kind, _dumps({"alive": payload == b"\x01"}))] if alive
+                   else convert(kind, payload, well_known=self.well_known, log_time=log_time))
         try:
             for written_kind, data in records:
                 channel = self._channel(written_kind, key, encoding)

@@ -63,13 +63,11 @@ from robot_edge.pacing import Pacer
 
 log = logging.getLogger(__name__)
 
-MSGPACK = "application/msgpack"
+MSGPACK = keys.MSGPACK_ENCODING
 ACCEPTED_ENCODINGS = frozenset({MSGPACK, str(zenoh.Encoding.ZENOH_BYTES)})
 """Encodings an intent may arrive with: msgpack, or none set (Zenoh's default, bytes)."""
-MAP_CODEC = "application/x-tetra-mapcodec"
-"""Zenoh encoding of the disparity maps: the binary format of common/mapcodec.py, not msgpack."""
-IMAGE_MESSAGE = "application/x-tetra-image"
-"""Zenoh encoding of the camera images: common/imagemsg.py's header, then a JPEG, WebP or PNG file."""
+MAP_CODEC = keys.MAP_ENCODING
+IMAGE_MESSAGE = keys.IMAGE_ENCODING
 
 
 class RecordTap(Protocol):

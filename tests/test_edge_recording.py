@@ -26,7 +26,7 @@ from recording import (
     KIND_LIVELINESS,
     KIND_MAP,
     KIND_MAP_HEADER,
-    KIND_MSGPACK,
+    KIND_SIM_POSE,
     KIND_STATE,
     RecordedMessage,
     RecordingSummary,
@@ -154,12 +154,12 @@ def test_tetra_edge_record_in_process_records_exactly_what_the_edge_sent_and_rec
     # Every put and every received intent, exactly once, in order, on the key a subscriber sees.
     assert payloads(KIND_STATE, keys.state(robot)) == states_put
     assert payloads(KIND_MAP, keys.disparity(robot)) == maps_put and len(maps_put) == 30
-    assert payloads(KIND_MSGPACK, keys.sim_pose(robot)) == poses
+    assert payloads(KIND_SIM_POSE, keys.sim_pose(robot)) == poses
     assert payloads(KIND_INTENT, keys.intent(robot, "op")) == intents_received == sent
     assert all(p in set(states_put) for p in seen)  # what the console received is what was recorded
     headers = [m.json()["header"]["sequence"] for m in recorded if m.kind == KIND_MAP_HEADER]
     assert headers == list(range(0, 60, 2))
-    assert {m.kind for m in recorded} <= {KIND_STATE, KIND_MAP, KIND_MAP_HEADER, KIND_MSGPACK, KIND_INTENT,
+    assert {m.kind for m in recorded} <= {KIND_STATE, KIND_MAP, KIND_MAP_HEADER, KIND_SIM_POSE, KIND_INTENT,
                                           KIND_LIVELINESS}
     assert [m.log_time for m in recorded] == sorted(m.log_time for m in recorded)
 
@@ -172,7 +172,7 @@ def test_tetra_edge_record_in_process_records_exactly_what_the_edge_sent_and_rec
     encodings = _channel_encodings(path)
     assert encodings[(keys.state(robot), KIND_STATE)] == str(zenoh.Encoding("application/msgpack"))
     assert encodings[(keys.disparity(robot), KIND_MAP)] == str(zenoh.Encoding("application/x-tetra-mapcodec"))
-    assert encodings[(keys.sim_pose(robot), KIND_MSGPACK)] == str(zenoh.Encoding("application/msgpack"))
+    assert encodings[(keys.sim_pose(robot), KIND_SIM_POSE)] == str(zenoh.Encoding("application/msgpack"))
     assert encodings[(keys.intent(robot, "op"), KIND_INTENT)] == str(zenoh.Encoding.ZENOH_BYTES)
 
     # The robot's replies, from the edge itself rather than asked over Zenoh.

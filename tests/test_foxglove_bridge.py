@@ -23,9 +23,10 @@ import zenoh
 
 from common import keys
 from common.config import RobotConfig
+from common.imagemsg import CODEC_JPEG, LAYOUT_LEFT_RECTIFIED, ImageHeader, pack_image
 from common.kinematics.module import configuration_from_lengths, lengths_from_pressures, project_to_backbone
 from common.kinematics.robot import tip_positions
-from common.mapcodec import Nearest, encode_map
+from common.mapcodec import Nearest, depth_image_mm, encode_map
 from common.protocol import Intent, encode_intent
 from kit.zenoh import ConsoleZenohSettings
 from robot_edge.config import EdgeConfig
@@ -34,7 +35,6 @@ from tests.foxglove_client import FoxgloveClient
 from tests.support import free_port, loopback_peer_config, wait_until
 from viewer import bridge as bridge_module
 from viewer.bridge import FoxgloveBridge
-from viewer.scene import depth_image_mm
 
 ROBOT = "fox1"
 WAIT = 60.0  # s; bounds a failing test on a loaded 2-core machine, never a measurement
@@ -147,13 +147,16 @@ class StandIn:
             }
         )
         self.jpeg = b"\xff\xd8\xff\xe0 not really a jpeg, forwarded as it is \xff\xd9"
+        self.image = pack_image(ImageHeader(codec=CODEC_JPEG, quality=80, layout=LAYOUT_LEFT_RECTIFIED, channels=3,
+                                            width=32, height=24, rate=15.0, sequence=1, capture_time=0.0, index=0),
+                                self.jpeg)  # the edge's camera-image message (common/imagemsg.py)
 
     def _run(self) -> None:
         while not self._stop.wait(0.06):
             self.map_pub.put(self.map, encoding="application/x-tetra-mapcodec")
             self.pose_pub.put(self.pose, encoding="application/msgpack")
             if self.image_pub is not None:
-                self.image_pub.put(self.jpeg, encoding="image/jpeg")
+                self.image_pub.put(self.image, encoding="application/x-tetra-image")
 
     def __enter__(self) -> StandIn:
         self._thread.start()
@@ -177,14 +180,13 @@ def wait_topics(client: FoxgloveClient, topics: set[str], what: str = "") -> Non
     )
 
 
-def test_every_channel_decodes_with_its_advertised_schema(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(bridge_module, "IMAGE_KEY", lambda rid: f"tetra/{rid}/image")  # the planned key
+def test_every_channel_decodes_with_its_advertised_schema() -> None:
     port, stand_in_port = free_port(), free_port()
     with (
         edge_on(port),
         zenoh.open(loopback_peer_config(listen=stand_in_port, connect=port)) as session,
         Console(session) as op,
-        StandIn(session, f"tetra/{ROBOT}/image") as stand_in,
+        StandIn(session, keys.image(ROBOT)) as stand_in,
         bridge_on(port, stand_in_port) as bridge,
         FoxgloveClient(bridge.port) as client,
     ):
@@ -279,7 +281,7 @@ def test_every_channel_decodes_with_its_advertised_schema(monkeypatch: pytest.Mo
         ("camera", (20 - 15.5) * z / FOCAL, (6 - 11.5) * z / FOCAL, z)
     )
 
-    # sticks, pose, map info, the planned camera image forwarded as it came
+    # sticks, pose, map info, the camera image's picture forwarded as it came (its message's header stripped)
     assert {(s["console"], s["sigma_y"]) for s in decoded["/tetra/stick"]} == {(op.id, 0.1)}
     assert decoded["/tetra/sim_pose"][-1]["position"] == pytest.approx(stand_in.position)
     assert decoded["/tetra/depth/info"][-1]["bytes"] == len(stand_in.map)

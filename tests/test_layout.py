@@ -14,9 +14,9 @@ NEVER: dict[str, tuple[str, ...]] = {
     "common": ("robot_edge", "console", "kit", "recording", "viewer", "tetra"),
     "kit": ("robot_edge", "console", "recording", "viewer", "tetra"),
     "recording": ("robot_edge", "console", "viewer", "tetra"),
-    "console": ("robot_edge", "viewer", "tetra"),
+    "console": ("robot_edge", "tetra"),
     "robot_edge": ("console", "viewer", "tetra"),
-    "viewer": ("robot_edge", "tetra"),
+    "viewer": ("robot_edge", "console", "tetra"),
 }
 """package -> the packages no module of it may import (docs/development.md, "Layout")."""
 

@@ -62,10 +62,12 @@ def loopback_config(*, listen: str | None = None, connect: str | None = None) ->
 
 
 def sim_pose_payload(t: float, x: float, y: float, yaw: float, top_limb: int) -> bytes:
-    """A ground-truth pose message (msgpack map) like the simulation's: position, rotation, top limb."""
+    """A ground-truth pose message (msgpack map) as the simulation puts it (docs/protocol.md SimPose)."""
     c, s = math.cos(yaw), math.sin(yaw)
     rotation = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    heading = math.atan2(s, c)
     return bytes(msgpack.packb({"schema": 1, "time": t, "position": [x, y, 0.1], "rotation": rotation,
+                                "quaternion": [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)], "heading": heading,
                                 "top_limb": top_limb}, use_bin_type=True))
 
 
@@ -340,7 +342,7 @@ def test_recorded_json_conforms_to_the_channel_schemas(tmp_path: Path) -> None:
     record_directly(path, session_messages(seconds=0.5))
     schemas = {name: json.loads(data) for name, data in json_schemas().items()}
     by_kind = {"intent": "tetra.Intent", "state": "tetra.RobotState", "map_header": "tetra.MapHeader",
-               "msgpack": "tetra.Message"}
+               "sim_pose": "tetra.SimPose"}
     recorded, _ = read_all(path)
     assert {m.kind for m in recorded} == {*by_kind, KIND_MAP}
     for m in recorded:
@@ -351,6 +353,17 @@ def test_recorded_json_conforms_to_the_channel_schemas(tmp_path: Path) -> None:
     state = next(m.json() for m in recorded if m.kind == KIND_STATE)
     state["pressures"] = "high"
     assert not _conforms(state, schemas["tetra.RobotState"])
+
+
+def test_only_a_valid_sim_pose_goes_on_the_sim_pose_channel() -> None:
+    """The channel's schema is tetra.SimPose: a pose in another form (an older or foreign publisher) is kept exactly
+    on the generic channel instead, so every message on the SimPose channel validates."""
+    good = sim_pose_payload(1.0, 0.1, 0.2, 0.3, 1)
+    partial = msgpack.packb({"schema": 1, "time": 1.0, "position": [0.0, 0.0, 0.1], "top_limb": 1})
+    [(kind, data)] = convert("sim_pose", good)
+    assert kind == "sim_pose" and restore_payload(kind, data) == good
+    [(kind, data)] = convert("sim_pose", partial)
+    assert kind == "msgpack" and restore_payload(kind, data) == partial
 
 
 def test_map_header_is_decoded_and_payload_kept_exactly(tmp_path: Path) -> None:

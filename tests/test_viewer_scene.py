@@ -1,4 +1,4 @@
-"""viewer.scene and viewer.sim_pose: the pure derivations the Foxglove bridge and the recordings draw."""
+"""viewer.scene and common.sim_pose: the pure derivations the Foxglove bridge and the recordings draw."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from common.kinematics.mass import static_stability
 from common.kinematics.robot import base_transform, tip_positions
 from common.mapcodec import Nearest, decode_codes, encode_map
 from common.remap import ORIENTATIONS
+from common.sim_pose import SimPoseError, decode_sim_pose
 from viewer import scene
-from viewer.sim_pose import SimPoseError, decode_sim_pose
 
 CONFIG = RobotConfig()
 

@@ -15,7 +15,7 @@ Channels (docs/foxglove.md): ``/tetra/scene`` (SceneUpdate: limbs, body, support
 ``/tetra/depth/calibration`` (CameraCalibration), ``/tetra/nearest`` (SceneUpdate in the camera frame),
 ``/tetra/path`` (SceneUpdate, simulation only), ``/tetra/state``, ``/tetra/stick``, ``/tetra/sim_pose``,
 ``/tetra/depth/info``, ``/tetra/bridge`` (JSON with JSON Schemas, for plots), and ``/tetra/image``
-(CompressedImage) when common/keys.py has an ``image`` key (planned; see IMAGE_KEY below).
+(CompressedImage: the picture of each camera-image message, common/imagemsg.py, as it came).
 """
 
 from __future__ import annotations
@@ -33,8 +33,7 @@ from typing import Any
 from common import keys
 from common.config import ConfigError, RobotConfig
 from common.protocol import ProtocolError, decode_config
-from console.link import zenoh_config
-from kit.zenoh import ConsoleZenohSettings
+from kit.zenoh import CONNECT_RETRY, ConsoleZenohSettings, zenoh_config
 from viewer import scene
 from viewer.publisher import BridgeStats, RobotPublisher, Sample
 
@@ -48,12 +47,6 @@ CONFIG_RETRY = 2.0
 """s. Wait between two attempts to fetch the robot's configuration."""
 JOIN_TIMEOUT = 5.0
 """s. Bound on waiting for the worker to finish on close."""
-
-IMAGE_KEY: Callable[[str], str] | None = getattr(keys, "image", None)
-"""The camera image key (``tetra/<id>/image``) once common/keys.py defines ``image(robot_id)``; until then the
-bridge has no image channel. Forwarding it needs nothing else: the payload goes out as a CompressedImage in
-the format its Zenoh encoding names (``image/jpeg`` -> ``jpeg``)."""
-
 
 class FoxgloveBridge:
     """Serve one robot's streams to Foxglove. Use as a context manager (or ``start()`` / ``close()``)."""
@@ -117,21 +110,20 @@ class FoxgloveBridge:
             self.robot_id,
             self._ctx,
             config=self._robot_config,
-            with_image=IMAGE_KEY is not None,
             camera_tilt_deg=self._camera_tilt,
             camera_mount_height=self._camera_height,
         )
         try:
-            session = zenoh.open(zenoh_config(self.zenoh_settings))
+            # retrying its endpoints for ever, as a console: the bridge starts without the robot and finds it
+            session = zenoh.open(zenoh_config(self.zenoh_settings, extra=CONNECT_RETRY))
             self._session = session
             rid = self.robot_id
             subscriptions: list[tuple[str, str]] = [
                 ("state", keys.state(rid)),
                 ("map", keys.disparity(rid)),
                 ("pose", keys.sim_pose(rid)),
+                ("image", keys.image(rid)),
             ]
-            if IMAGE_KEY is not None:
-                subscriptions.append(("image", IMAGE_KEY(rid)))
             for slot, key in subscriptions:
                 self._zenoh_handles.append(session.declare_subscriber(key, self._slot_callback(slot)))
             self._zenoh_handles.append(session.declare_subscriber(keys.intent_all(rid), self._on_intent))

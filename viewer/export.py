@@ -1,5 +1,5 @@
-"""A recording turned into the live bridge's Foxglove channels (``export_messages``; the command for it,
-``tetra report run.mcap --foxglove scene.mcap``, waits for the recording package to land: see docs/foxglove.md).
+"""A recording turned into the live bridge's Foxglove channels: ``tetra report run.mcap --foxglove scene.mcap``
+(:func:`export_foxglove`; :func:`export_messages` for messages from anywhere).
 
 The recording keeps the robot's messages as they were on the wire (compact maps, msgpack turned JSON); this
 writes a second MCAP file, with the foxglove-sdk's MCAP writer, holding exactly what ``tetra foxglove`` would
@@ -62,14 +62,15 @@ def export_messages(
     path = Path(out)
     summary = ExportSummary(path=path, robot_id=robot_id)
     ctx = foxglove.Context()
-    image_key = getattr(keys, "image", None)
-    image = image_key(robot_id) if image_key is not None else None
-    state, disparity, pose = keys.state(robot_id), keys.disparity(robot_id), keys.sim_pose(robot_id)
     alive_key = keys.robot_liveliness(robot_id)
-    intents = f"{keys.robot_prefix(robot_id)}/cmd/intent"
     with foxglove.open_mcap(path, allow_overwrite=overwrite, context=ctx) as writer:
         del writer  # the context's channels log into it
-        pub = RobotPublisher(robot_id, ctx, with_image=image is not None, live=False)
+        pub = RobotPublisher(robot_id, ctx, live=False)
+        # Routed by key, as the live bridge subscribes: intents only on protocol 2's per-console keys
+        # (tetra/<id>/cmd/intent/<console>); protocol 1's shared key is not an intent any edge acts on.
+        route: dict[str, Callable[[Sample], None]] = {
+            keys.state(robot_id): pub.state, keys.disparity(robot_id): pub.map, keys.sim_pose(robot_id): pub.pose,
+            keys.image(robot_id): pub.image}
         configured = False
         for message in messages:
             summary.messages_read += 1
@@ -85,17 +86,25 @@ def export_messages(
                     pub.robot_alive(message.json().get("alive", False) is True, t)
                 continue
             if not message.on_wire or message.kind == "raw":
-                continue  # map headers (derived), malformed messages (no channel shows them)
-            sample = Sample(message.payload(), message.encoding, t, t)
-            if key == state:
-                pub.state(sample)
-            elif key == disparity:
-                pub.map(sample)
-            elif key == pose:
-                pub.pose(sample)
-            elif key == image:
-                pub.image(sample)
-            elif key.startswith(intents):
-                pub.intent(sample)
+                continue  # headers and images derived by the recorder, malformed messages (no channel shows them)
+            handle = route.get(key) or (pub.intent if keys.console_of_key(key, robot_id, "intent") else None)
+            if handle is not None:
+                handle(Sample(message.payload(), message.encoding, t, t))
     summary.stats = pub.stats()
     return summary
+
+
+def export_foxglove(recording: str | Path, out: str | Path, *, overwrite: bool = False,
+                    progress: Any = None) -> ExportSummary:
+    """``tetra report --foxglove``: a recording's messages through :func:`export_messages` into ``out``.
+
+    Refuses, with :class:`recording.RecordingError` and before writing anything, a file that is not a tetra
+    recording (empty, not MCAP, no robot), as ``tetra report`` and ``tetra replay`` do; FileExistsError if
+    ``out`` exists and not ``overwrite``; ImportError without foxglove-sdk.
+    """
+    from recording import RecordingSummary, read_recording, recorded_robot
+
+    robot, _ = recorded_robot(recording)
+    summary = RecordingSummary()
+    messages = read_recording(recording, summary=summary, progress=progress)
+    return export_messages(messages, lambda: summary.metadata, out, robot, overwrite=overwrite)

@@ -38,12 +38,14 @@ from numpy.typing import NDArray
 from common.joystick import GaitMode
 from common.mapcodec import MapHeader
 from common.protocol import SAFETY_STATES, RobotState
+from recording.wellknown import CAMERA_FRAME, raw_depth_image
+from recording.wellknown import compressed_image as wellknown_compressed_image
 from viewer.scene import RobotShape, map_intrinsics, quaternion_xyzw
 
 WORLD: Final = "world"
 ROBOT: Final = "robot"
 LIMB1_TIP: Final = "limb1_tip"
-CAMERA: Final = "camera"
+CAMERA: Final = CAMERA_FRAME
 
 LIMB_COLOURS: Final = ((0.85, 0.33, 0.10), (0.00, 0.45, 0.74), (0.47, 0.67, 0.19), (0.49, 0.18, 0.56))
 """RGB of physical Limbs 1-4 (the same in every panel and in the layout's plots)."""
@@ -189,12 +191,10 @@ def world_transform(
 
 
 def depth_image(header: MapHeader, depth_mm: NDArray[np.uint16], ns: int) -> RawImage:
-    """The depth map as a 16UC1 image in mm (0 = no data) in the ``camera`` frame."""
-    h, w = depth_mm.shape
-    data = np.ascontiguousarray(depth_mm, dtype="<u2").tobytes()
-    return RawImage(
-        timestamp=timestamp(ns), frame_id=CAMERA, width=w, height=h, encoding="16UC1", step=2 * w, data=data
-    )
+    """The depth map as a 16UC1 image in mm (0 = no data) in the ``camera`` frame: the same message a recording
+    stores per map (recording/depth.py)."""
+    image: RawImage = raw_depth_image(header, depth_mm, ns)
+    return image
 
 
 def camera_calibration(header: MapHeader, ns: int) -> CameraCalibration:
@@ -256,10 +256,11 @@ def path_scene(positions: NDArray[np.float64], ns: int) -> SceneUpdate:
     return SceneUpdate(entities=[SceneEntity(timestamp=timestamp(ns), frame_id=WORLD, id="path", lines=lines)])
 
 
-def compressed_image(data: bytes, encoding: str, ns: int) -> CompressedImage:
-    """A camera frame as it came (``encoding`` ``image/jpeg`` -> format ``jpeg``), in the ``camera`` frame."""
-    fmt = encoding.split(";")[0].removeprefix("image/") or "jpeg"
-    return CompressedImage(timestamp=timestamp(ns), frame_id=CAMERA, data=data, format=fmt)
+def compressed_image(data: bytes, fmt: str, ns: int) -> CompressedImage:
+    """An encoded camera picture as it came (``fmt`` jpeg, png or webp) in the ``camera`` frame: the same message
+    a recording stores per image (recording/wellknown.py)."""
+    image: CompressedImage = wellknown_compressed_image(data, fmt, ns)
+    return image
 
 
 # --- plottable state ---------------------------------------------------------------------------------

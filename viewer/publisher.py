@@ -18,10 +18,10 @@ from typing import Any
 import numpy as np
 
 from common.config import RobotConfig
-from common.mapcodec import MapCodecError, decode_codes
+from common.mapcodec import MapCodecError, decode_codes, depth_image_mm
 from common.protocol import ProtocolError, RobotState, decode_intent, decode_state
+from common.sim_pose import SIM_POSE_SCHEMA, SimPose, SimPoseError, decode_sim_pose
 from viewer import scene
-from viewer.sim_pose import SIM_POSE_SCHEMA, SimPose, SimPoseError, decode_sim_pose
 
 SIM_POSE_FRESH = 1.0
 """s. A true pose older than this no longer places the robot: the commanded orientation's estimate does."""
@@ -102,7 +102,6 @@ class RobotPublisher:
         context: Any,
         *,
         config: RobotConfig | None = None,
-        with_image: bool = False,
         camera_tilt_deg: float = scene.CAMERA_TILT_DEG,
         camera_mount_height: float = scene.CAMERA_MOUNT_HEIGHT,
         live: bool = True,
@@ -120,7 +119,7 @@ class RobotPublisher:
         self._shape_key: tuple[Any, ...] | None = None
         self._shape: scene.RobotShape | None = None
         self._map_baseline = scene.CAMERA_BASELINE
-        self._make_channels(with_image)
+        self._make_channels()
 
     def stats(self) -> BridgeStats:
         """A copy of the counters (any thread)."""
@@ -147,7 +146,7 @@ class RobotPublisher:
     def _age(self, item: Sample) -> float:
         return (time.monotonic_ns() - item.mono_ns) / 1e9 if self.live else 0.0
 
-    def _make_channels(self, with_image: bool) -> None:
+    def _make_channels(self) -> None:
         import foxglove
         from foxglove.channels import (
             CameraCalibrationChannel,
@@ -166,7 +165,7 @@ class RobotPublisher:
         self.calibration_channel = CameraCalibrationChannel("/tetra/depth/calibration", context=ctx)
         self.nearest_channel = SceneUpdateChannel("/tetra/nearest", context=ctx)
         self.path_channel = SceneUpdateChannel("/tetra/path", context=ctx)
-        self.image_channel = CompressedImageChannel("/tetra/image", context=ctx) if with_image else None
+        self.image_channel = CompressedImageChannel("/tetra/image", context=ctx)
         self.state_channel = foxglove.Channel("/tetra/state", schema=STATE_SCHEMA, context=ctx)
         self.stick_channel = foxglove.Channel("/tetra/stick", schema=STICK_SCHEMA, context=ctx)
         self.pose_channel = foxglove.Channel("/tetra/sim_pose", schema=SIM_POSE_SCHEMA, context=ctx)
@@ -268,7 +267,7 @@ class RobotPublisher:
         ns = item.wall_ns
         self._map_baseline = header.baseline_m if header.baseline_m > 0.0 else scene.CAMERA_BASELINE
         if self.depth_channel.has_sinks():
-            self.depth_channel.log(depth_image(header, scene.depth_image_mm(header, codes), ns), log_time=ns)
+            self.depth_channel.log(depth_image(header, depth_image_mm(header, codes), ns), log_time=ns)
         if self.calibration_channel.has_sinks():
             self.calibration_channel.log(camera_calibration(header, ns), log_time=ns)
         if self.nearest_channel.has_sinks():
@@ -290,12 +289,21 @@ class RobotPublisher:
             )
 
     def image(self, item: Sample) -> None:
+        """A camera-image message (common/imagemsg.py): its picture goes out as it came, as a CompressedImage in
+        the format its header names; a malformed message is counted as an error."""
+        from common.imagemsg import ImageMessageError, unpack_image
         from viewer.foxglove_messages import compressed_image
 
         with self._lock:
             self._stats.images += 1
-        if self.image_channel is not None and self.image_channel.has_sinks():
-            self.image_channel.log(compressed_image(item.payload, item.encoding, item.wall_ns), log_time=item.wall_ns)
+        if not self.image_channel.has_sinks():
+            return
+        try:
+            header, picture = unpack_image(item.payload)
+        except ImageMessageError as exc:
+            self.error(f"image: {exc}")
+            return
+        self.image_channel.log(compressed_image(picture, header.codec_name, item.wall_ns), log_time=item.wall_ns)
 
     def intent(self, item: Sample) -> None:
         try:

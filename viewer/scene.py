@@ -4,9 +4,8 @@
   inverted and projected on the backbone (Sec. III-A), eq. (2) for each limb's ``(theta, phi)``, the arcs of
   eqs. (3)-(4) placed by eq. (6); the centre of gravity, ground contacts and support polygon of
   common/kinematics/mass.py for the body held in a given rotation (Sec. IV-D).
-- :func:`depth_image_mm`: a decoded disparity map as a 16-bit depth image in millimetres (0 = no data, the
-  REP 118 convention that Foxglove and RViz colour-map), and :func:`nearest_in_camera` the nearest obstacle
-  of the map's header as a point in the left eye's optical frame.
+- :func:`nearest_in_camera`: the nearest obstacle of a map's header as a point in the left eye's optical frame
+  (the map's depth image in mm is common/mapcodec.py :func:`~common.mapcodec.depth_image_mm`).
 - :func:`camera_mount`: where the left eye sits on Limb1's tip (the camera rides on physical Limb1).
 
 Frames (names used by the bridge and the recording): ``world`` (z up), ``robot`` ({O_R}, the hub), ``limb1_tip``
@@ -31,7 +30,7 @@ from common.kinematics.module import (
     project_to_backbone,
 )
 from common.kinematics.robot import limb_base_transforms, limb_transforms
-from common.mapcodec import MapHeader, codes_to_disparity, depth_m
+from common.mapcodec import MapHeader
 from common.remap import ORIENTATIONS
 
 FloatArray = NDArray[np.float64]
@@ -39,8 +38,6 @@ FloatArray = NDArray[np.float64]
 ARC_POINTS: Final = 17
 """Points sampled along each limb's centre line (xi = 0, 1/16, ..., 1): a 0.24 m limb bent to PHI_MAX is
 then drawn with chords of 15 mm, within 1.3 mm of the true arc."""
-DEPTH_MAX_MM: Final = 65535
-"""The largest depth a 16-bit image in mm can carry (65.5 m, far beyond the camera's range)."""
 
 # Where the stereo camera sits on Limb1's tip (the paper's rig and the simulated one alike; see
 # robot_edge/sim/config.py SimCameraConfig, which the simulation renders with): its optical centres
@@ -173,19 +170,6 @@ def camera_mount(
     out = np.eye(4)
     out[:3, 0], out[:3, 1], out[:3, 2] = right, down, forward
     out[:3, 3] = (0.0, baseline / 2.0, mount_height)
-    return out
-
-
-def depth_image_mm(header: MapHeader, codes: NDArray[np.uint16]) -> NDArray[np.uint16]:
-    """The map's depth Z = f B / d as uint16 millimetres (rounded), 0 where there is no disparity.
-
-    Depths beyond 65.535 m saturate at :data:`DEPTH_MAX_MM`; the stereo pair resolves far less than 1 mm at
-    any depth it measures, so the rounding loses nothing it knows.
-    """
-    z = depth_m(header, codes_to_disparity(header, codes))
-    mm = np.rint(np.nan_to_num(z, nan=0.0) * 1000.0)
-    out: NDArray[np.uint16] = np.clip(mm, 0.0, DEPTH_MAX_MM).astype(np.uint16)
-    out[(mm < 1.0) & (mm > 0.0)] = 1  # a valid depth never reads as "no data"
     return out
 
 

@@ -1,15 +1,18 @@
 """The simulated robot's ground-truth pose (``tetra/<id>/sim/pose``, docs/protocol.md "SimPose"): a validating
-decoder and the message's JSON Schema (for the bridge's plots and the recordings). Pure: msgpack, numpy."""
+decoder and the message's JSON Schema (for the bridge's plots and the recordings). Pure: msgpack, numpy (imported
+when decoding, so that the recorder, which needs only the schema at start-up, stays light)."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 import msgpack
-import numpy as np
-from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
 
 SCHEMA_VERSION: Final = 1
 MAX_BYTES: Final = 4096
@@ -90,6 +93,8 @@ class SimPose:
 
 
 def _numbers(obj: Any, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
+    import numpy as np
+
     try:
         values = np.array(obj, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -120,6 +125,8 @@ def decode_sim_pose(payload: bytes) -> SimPose:
         raise SimPoseError(f"sim pose fields {sorted(obj)}: expected {sorted(fields)}")
     if obj["schema"] != SCHEMA_VERSION:
         raise SimPoseError(f"sim pose schema {obj['schema']!r}: expected {SCHEMA_VERSION}")
+    import numpy as np
+
     rotation = _numbers(obj["rotation"], (3, 3), "rotation")
     if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6) or np.linalg.det(rotation) < 0.0:
         raise SimPoseError("sim pose rotation is not a rotation matrix")
