@@ -12,7 +12,7 @@ from common.config import RobotConfig
 from common.gait import GaitCommand, GaitCore
 from common.remap import ORIENTATIONS
 from robot_edge.sim.config import SimConfig
-from robot_edge.sim.locomotion import run_gait
+from robot_edge.sim.locomotion import TIP_THRESHOLD_DEG, run_gait
 from robot_edge.sim.simulation import Simulation
 from robot_edge.sim.topple import ToppleMonitor
 
@@ -120,9 +120,26 @@ def test_remapped_gait_is_the_as_built_gait_while_no_pressure_clips(
     assert abs(remapped[2] - as_built_crawl[2]) < math.radians(1.0)
 
 
+def _touches_the_platform(sim: Simulation) -> bool:
+    """Whether any part of the robot touches the ledge world's platform (its face, after the fall)."""
+    import mujoco
+
+    platform = int(mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, "platform"))
+    assert platform >= 0
+    with sim.lock:
+        pairs = [(int(c.geom1), int(c.geom2)) for c in sim.data.contact[: sim.data.ncon]]
+    body = sim.model.geom_bodyid  # the platform is the world's (body 0); the robot's geoms are on its bodies
+    return any(platform in (g1, g2) and body[g2 if g1 == platform else g1] > 0 for g1, g2 in pairs)
+
+
 @pytest.mark.slow
-def test_falling_off_the_ledge_changes_the_top_limb_and_after_the_remap_forward_is_forward() -> None:
-    sim = Simulation(ROBOT, SimConfig(world="ledge"), threaded=False)
+@pytest.mark.parametrize("limb_model", ["servo", "compliant"])
+def test_falling_off_the_ledge_changes_the_top_limb_and_after_the_remap_forward_is_forward(limb_model: str) -> None:
+    """Fig. 9: crawl off the ledge, fall, the remap suggested at rest, then forward is forward again. A robot at
+    rest may stand free (upright within 15 degrees) or lean with a limb against the platform's face, as in Fig.
+    9's step (4) (the compliant limbs settle so, docs/simulation.md): then the crawl must push it off the face
+    and away, and it ends upright."""
+    sim = Simulation(ROBOT, SimConfig(world="ledge", limb_model=limb_model), threaded=False)
     sim.run_for(1.0)
     core = GaitCore(ROBOT)
     state = core.initial_state()
@@ -145,8 +162,15 @@ def test_falling_off_the_ledge_changes_the_top_limb_and_after_the_remap_forward_
     assert sim.pose().position[2] < sim.world.floor_height  # it is down on the lower floor
     orientation = applied.suggested
     assert ORIENTATIONS[orientation].top_limb == applied.top_limb
-    assert _role_frame(sim, orientation)[2, 2] > math.cos(math.radians(15.0))  # the role robot stands upright
+    upright = _role_frame(sim, orientation)[2, 2] > math.cos(math.radians(15.0))  # the role robot stands upright
+    leaning = _touches_the_platform(sim)
+    assert upright or leaning, "at rest neither upright nor leaning against the platform"
+    # a lean beyond the tipping threshold (30 degrees) counts as one tipping event when the crawl starts
+    lean_deg = math.degrees(math.acos(min(1.0, float(_role_frame(sim, orientation)[2, 2])))) if leaning else 0.0
+    start_x = float(sim.pose().position[0])
     trial = run_gait(sim, GaitCommand(sigma_y=0.12, orientation=orientation), 20.0, core=core, state=state,
                      settle=0.0)
     assert trial.forward > 0.02  # forward in its new pose (measured: ~55 mm in 20 s)
-    assert trial.tipping_events == 0 and trial.final_upright > 0.9
+    assert trial.tipping_events == (1 if lean_deg > TIP_THRESHOLD_DEG else 0) and trial.final_upright > 0.9
+    if leaning:  # pushed off the face and away from it (the face is at x = 0.16 m, the robot below it in +x)
+        assert float(sim.pose().position[0]) > start_x + 0.02 and not _touches_the_platform(sim)
