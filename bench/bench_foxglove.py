@@ -1,9 +1,10 @@
-"""Cost of the Foxglove bridge: its CPU at 20 Hz state + 15 maps/s, and the latency it adds.
+"""Cost of the Foxglove bridge: its CPU at 20 Hz state + 15 fps camera image + 15 maps/s, and the latency it adds.
 
 This process plays the robot on Zenoh (127.0.0.1, a free port): it holds the robot's liveliness token, serves
 its config queryable, puts a state at 20 Hz (the real gait core walking forward, ``encode_state``) and a
 320x240 disparity map at 15 Hz (the edge's default codec, ZSTD at scale 4; the block-matching-like maps of
-bench_console.py). ``tetra foxglove`` runs as a child process against it. Two phases:
+bench_console.py) and a 320x240 camera-image message at 15 Hz (common/imagemsg.py around a grey JPEG 50, as the
+edge's image feed puts it). ``tetra foxglove`` runs as a child process against it. Two phases:
 
 - ``unwatched``: no Foxglove client connected (the bridge decodes nothing it does not have to send);
 - ``watched``: a WebSocket client (tests/foxglove_client.py, in this process) subscribed to every channel.
@@ -54,7 +55,7 @@ from tests.foxglove_client import FoxgloveClient  # noqa: E402
 from tests.support import free_port, loopback_peer_config  # noqa: E402
 
 ROBOT = "bench1"
-STATE_RATE, MAP_RATE = 20.0, 15.0
+STATE_RATE, MAP_RATE, IMAGE_RATE = 20.0, 15.0, 15.0
 
 
 def cpu_seconds(pid: int) -> float:
@@ -72,8 +73,12 @@ class Robot:
     def __init__(self, session: Any) -> None:
         import zenoh
 
-        self.state_pub = session.declare_publisher(keys.state(ROBOT), congestion_control=zenoh.CongestionControl.DROP)
-        self.map_pub = session.declare_publisher(keys.disparity(ROBOT), congestion_control=zenoh.CongestionControl.DROP)
+        self.state_pub = session.declare_publisher(
+            keys.state(ROBOT), encoding=keys.MSGPACK_ENCODING, congestion_control=zenoh.CongestionControl.DROP)
+        self.map_pub = session.declare_publisher(
+            keys.disparity(ROBOT), encoding=keys.MAP_ENCODING, congestion_control=zenoh.CongestionControl.DROP)
+        self.image_pub = session.declare_publisher(
+            keys.image(ROBOT), encoding=keys.IMAGE_ENCODING, congestion_control=zenoh.CongestionControl.DROP)
         self.token = session.liveliness().declare_token(keys.robot_liveliness(ROBOT))
         config = RobotConfig()
         reply = encode_config(ConfigReply(robot_id=ROBOT, robot=config.to_mapping(), edge={}))
@@ -82,6 +87,7 @@ class Robot:
         self.frames = maps(32)
         self.state_put: dict[int, int] = {}
         self.map_put: dict[int, list[int]] = {}  # header sequence (mod 32) -> wall times of its puts
+        self.images_put = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -121,11 +127,26 @@ class Robot:
             flags=FLAG_CALIBRATED,
         )
 
+    def _image(self, seq: int) -> bytes:
+        import cv2
+
+        from common.imagemsg import CODEC_JPEG, LAYOUT_LEFT_RECTIFIED, ImageHeader, pack_image
+
+        frame = self.frames[seq % len(self.frames)]
+        ok, jpeg = cv2.imencode(".jpg", cv2.normalize(frame, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8),
+                                [cv2.IMWRITE_JPEG_QUALITY, 50])
+        assert ok
+        h, w = frame.shape
+        return pack_image(ImageHeader(codec=CODEC_JPEG, quality=50, layout=LAYOUT_LEFT_RECTIFIED, channels=1, width=w,
+                                      height=h, rate=IMAGE_RATE, sequence=seq, capture_time=0.0, index=seq),
+                          jpeg.tobytes())
+
     def _run(self) -> None:
         start = time.monotonic()
-        next_state = next_map = start
-        s_seq = m_seq = 0
+        next_state = next_map = next_image = start
+        s_seq = m_seq = i_seq = 0
         maps_ready = [self._map(k) for k in range(len(self.frames))]  # encoded beforehand: measure the bridge
+        images_ready = [self._image(k) for k in range(len(self.frames))]
         while not self._stop.is_set():
             now = time.monotonic()
             if now >= next_state:
@@ -140,7 +161,12 @@ class Robot:
                 self.map_pub.put(payload)
                 m_seq += 1
                 next_map += 1.0 / MAP_RATE
-            self._stop.wait(max(0.0, min(next_state, next_map) - time.monotonic()))
+            if now >= next_image:
+                self.image_pub.put(images_ready[i_seq % len(images_ready)])
+                self.images_put += 1
+                i_seq += 1
+                next_image += 1.0 / IMAGE_RATE
+            self._stop.wait(max(0.0, min(next_state, next_map, next_image) - time.monotonic()))
 
     def __enter__(self) -> Robot:
         self._thread.start()
@@ -268,17 +294,22 @@ def main() -> int:
             assert bridge.stdout is not None
             bridge.stdout.readline()  # "open ws://..." once it serves
             time.sleep(3.0)  # the session connected, the config fetched
+            loads = [os.getloadavg()[0]]
             c0, t0 = cpu_seconds(bridge.pid), time.monotonic()
             time.sleep(args.seconds)
             idle = 100.0 * (cpu_seconds(bridge.pid) - c0) / (time.monotonic() - t0)
             with FoxgloveClient(wport, keep=100000) as client:
                 time.sleep(2.0)  # subscribed
-                topics = ("/tetra/state", "/tetra/depth/info", "/tetra/depth", "/tetra/scene")
+                topics = ("/tetra/state", "/tetra/depth/info", "/tetra/depth", "/tetra/scene", "/tetra/image")
                 first = {t: len(client.messages(t)) for t in topics}
+                put0 = robot.images_put
+                loads.append(os.getloadavg()[0])
                 c0, t0 = cpu_seconds(bridge.pid), time.monotonic()
                 time.sleep(args.seconds)
                 watched = 100.0 * (cpu_seconds(bridge.pid) - c0) / (time.monotonic() - t0)
-                states, infos, depth, scene = (client.messages(t)[first[t] :] for t in topics)
+                loads.append(os.getloadavg()[0])
+                images_put = robot.images_put - put0
+                states, infos, depth, scene, images = (client.messages(t)[first[t] :] for t in topics)
         finally:
             bridge.terminate()
             bridge.wait(30)
@@ -294,12 +325,13 @@ def main() -> int:
         if puts:
             map_lat.append((m.received_ns - puts[-1]) / 1e6)
     span = args.seconds
-    print(f"bridge CPU, {STATE_RATE:g} Hz state + {MAP_RATE:g} maps/s (320x240, ZSTD scale 4), % of one core:")
+    print(f"bridge CPU, {STATE_RATE:g} Hz state + {IMAGE_RATE:g} fps camera image (320x240 JPEG 50) + "
+          f"{MAP_RATE:g} maps/s (320x240, ZSTD scale 4), % of one core:")
     print(f"  unwatched (no client):           {idle:5.1f} %")
     print(f"  watched (client on every channel): {watched:5.1f} %   (goal <= 25 %)")
     print(
         f"  delivered in the watched phase: {len(states) / span:.1f} states/s, {len(depth) / span:.1f} depth images/s,"
-        f" {len(scene) / span:.1f} scenes/s"
+        f" {len(scene) / span:.1f} scenes/s, {len(images) / span:.1f} camera images/s ({images_put / span:.1f} put)"
     )
     print("latency, robot put -> client receive (ms):      p50      p99      max    n")
     for name, values in (
@@ -315,8 +347,8 @@ def main() -> int:
         f"  added by the bridge (state): p50 {pct(state_lat, 50) - pct(base_lat, 50):.2f} ms,"
         f" p99 {pct(state_lat, 99) - pct(base_lat, 99):.2f} ms"
     )
-    load = os.getloadavg()
-    print(f"load average during the run: {load[0]:.1f} on {os.cpu_count()} cores")
+    print(f"1-min load average at the start of the unwatched phase, the watched phase and its end: "
+          f"{', '.join(f'{x:.1f}' for x in loads)} on {os.cpu_count()} cores")
     print("reproduce: nice -n 10 .venv/bin/python bench/bench_foxglove.py --seconds", f"{args.seconds:g}")
     return 0
 
