@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from common import keys
+from recording import wellknown
 from recording.format import RecordingError
 from recording.writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL, DEFAULT_QUEUE_BYTES, Recorder
 
@@ -187,11 +188,16 @@ def main(argv: list[str]) -> int:
         if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
             raise ValueError(f"--duration {args.duration}: expected a positive number of seconds")
         config = zenoh_config(args)
+        well_known = not args.no_foxglove_images
+        if well_known and not wellknown.available():  # an optional extra missing must not stop a recording
+            print("tetra record: foxglove-sdk is not installed: recording without Foxglove images "
+                  "(pip install 'tetra-teleop[foxglove]' to add them)", file=sys.stderr)
+            well_known = False
         recorder = Recorder(args.output, args.robot, overwrite=args.overwrite, chunk_size=args.chunk_size * 1024,
                             flush_interval=args.flush_interval, fsync=not args.no_fsync,
                             queue_bytes=int(args.queue_mb * 2**20), compression=args.compression,
                             metadata={"command": "tetra record " + " ".join(argv)},
-                            well_known=not args.no_foxglove_images)
+                            well_known=well_known)
         recorder.open()  # file errors before touching the network
     except (ValueError, RecordingError) as exc:
         print(f"tetra record: {exc}", file=sys.stderr)

@@ -29,6 +29,13 @@ MESSAGE_ENCODING: Final = "protobuf"
 """MCAP message encoding of both channels."""
 
 
+def available() -> bool:
+    """True when the foxglove-sdk (the ``foxglove`` extra) is installed, without importing it."""
+    import importlib.util
+
+    return importlib.util.find_spec("foxglove") is not None
+
+
 def raw_depth_image(header: MapHeader, depth_mm: NDArray[np.uint16], ns: int) -> Any:
     """A ``foxglove.messages.RawImage`` of a map's depth in mm (0 = no data) in the camera frame, stamped ``ns``
     (ns since the epoch). ``header`` is the map's (its size is ``depth_mm``'s)."""

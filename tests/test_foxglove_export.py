@@ -226,8 +226,9 @@ def test_a_malformed_map_or_image_gets_no_foxglove_image_and_is_kept(tmp_path: P
     assert len(headers) == 2 and all(h["header"] is None and h["header_error"] for h in headers)
 
 
-def test_tetra_record_writes_foxglove_images_unless_told_not_to(tmp_path: Path,
-                                                                monkeypatch: pytest.MonkeyPatch) -> None:
+def test_tetra_record_writes_foxglove_images_unless_told_not_to(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     """The CLI's switch reaches the recorder: --no-foxglove-images leaves them out (the Zenoh side of tetra record
     is tested in test_recording.py; here the recorder is stopped as it opens)."""
     from recording import Recorder, cli
@@ -246,6 +247,12 @@ def test_tetra_record_writes_foxglove_images_unless_told_not_to(tmp_path: Path,
         with pytest.raises(Stop):
             cli.main(["--robot", ROBOT, "-o", str(tmp_path / "x.mcap"), *extra])
     assert [r.well_known for r in made] == [True, False]
+    # without the foxglove extra, tetra record says so and records all the rest rather than refusing to start
+    monkeypatch.setattr(cli.wellknown, "available", lambda: False)
+    with pytest.raises(Stop):
+        cli.main(["--robot", ROBOT, "-o", str(tmp_path / "x.mcap")])
+    assert made[-1].well_known is False
+    assert "foxglove-sdk is not installed" in capsys.readouterr().err
 
 
 def test_tetra_report_foxglove_writes_the_scene_and_refuses_what_is_not_a_recording(
