@@ -17,6 +17,7 @@ NEVER: dict[str, tuple[str, ...]] = {
     "console": ("robot_edge", "tetra"),
     "robot_edge": ("console", "viewer", "tetra"),
     "viewer": ("robot_edge", "console", "tetra"),
+    "pilot": ("robot_edge", "viewer", "tetra"),
 }
 """package -> the packages no module of it may import (docs/development.md, "Layout")."""
 

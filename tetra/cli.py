@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("recording.replay:main", "publish a recording on Zenoh at its recorded pace"),
     "report": ("console.report:main", "draw figures from a recording"),
     "foxglove": ("viewer.bridge:main", "serve a robot's live streams to Foxglove (WebSocket, localhost)"),
+    "pilot": ("pilot.main:main", "drive a robot to a goal by itself, as a console would (docs/autonomy.md)"),
 }
 
 
