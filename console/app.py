@@ -113,6 +113,7 @@ class TetraConsole(App[int]):
         self.trail = Trail(period=self.robot_config.gait.period)
         self.trail_view = TrailView(self.trail, id="trail")
         self.trail_box = Vertical(id="trail-box", classes="panel")
+        self._trail_titles: tuple[str, str] | None = None
         self.too_small = Static(id="too-small")
         self._probe: str | None = None
         self._probed_at = -math.inf
@@ -188,7 +189,7 @@ class TetraConsole(App[int]):
         h = frame.header
         hint = DepthHint.of_map(frame)
         self.depth.show(DepthFrame(frame.depth, frame.nearest, h.sequence, h.valid_fraction, h.calibrated,
-                                   obstacle_marks(h), marker=hint.marker_in_map))
+                                   obstacle_marks(h), marker=hint.marker_in_map), self.clock())
         self.camera.note_map(hint)
         self.maps_drawn += 1
         self._drawn.append(self.clock())
@@ -242,8 +243,11 @@ class TetraConsole(App[int]):
         if state is not None and online(status):
             self.trail.add_gait(state.time, state.gait.mode, state.gait.rho3, state.gait.rho4,
                                 self.robot_config.gait.rho_max)
-        self.trail_view.show()
-        self.trail_box.border_title, self.trail_box.border_subtitle = self.trail_view.titles()
+        self.trail_view.show(self.clock())
+        titles = self.trail_view.titles()
+        if titles != self._trail_titles:  # a new border repaints the whole box: only when the words change
+            self._trail_titles = titles
+            self.trail_box.border_title, self.trail_box.border_subtitle = titles
         if self.has_class("-too-small"):
             self._show_too_small(self.size.width, self.size.height)
         fresh = online(status)

@@ -27,6 +27,7 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import NDArray
 from rich.color import Color
+from rich.segment import Segment
 from rich.style import Style
 from textual.app import ComposeResult
 from textual.containers import Vertical
@@ -162,7 +163,8 @@ def _colour(code: int) -> Color:
 
 
 def rgb_strips(
-    rgb: NDArray[np.uint8], cols: int, rows: int, styles: CellStyles, marker: tuple[float, float] | None = None
+    rgb: NDArray[np.uint8], cols: int, rows: int, styles: CellStyles, marker: tuple[float, float] | None = None,
+    segments: dict[int, Segment] | None = None,
 ) -> list[Strip]:
     """The image as ``rows`` strips of ``cols`` half-block cells, centred, aspect kept; ``marker`` (image px) is
     drawn as a crosshair of pixels at the cell scale, so it stays visible however small the panel."""
@@ -177,7 +179,7 @@ def rgb_strips(
     q = (px >> 3).astype(np.int64)
     code = (q[..., 0] << 10) | (q[..., 1] << 5) | q[..., 2]
     pairs = (code[0::2] << 15) | code[1::2]
-    return pair_strips(pairs, cols, rows, styles.__getitem__)
+    return pair_strips(pairs, cols, rows, styles.__getitem__, segments)
 
 
 class CameraCells(CellCanvas):
@@ -190,6 +192,8 @@ class CameraCells(CellCanvas):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._styles = CellStyles()
+        self._segments: dict[int, Segment] = {}
+        """Run segments kept between images (console/widgets/cells.py)."""
         self._rgb: NDArray[np.uint8] | None = None
         self._marker: tuple[float, float] | None = None
         self.frames_drawn = 0
@@ -211,7 +215,7 @@ class CameraCells(CellCanvas):
         if key == self._laid_out_for:
             return
         self._laid_out_for = key
-        self._strips = rgb_strips(rgb, size.width, size.height, self._styles, self._marker)
+        self._strips = rgb_strips(rgb, size.width, size.height, self._styles, self._marker, self._segments)
         self.frames_drawn += 1
 
 
@@ -233,6 +237,17 @@ class CameraInfo(Static):
     CameraInfo { height: 1; width: 1fr; }
     CameraInfo.-stale { background: $error; color: $text; text-style: bold; }
     """
+
+    def __init__(self, text: str, **kwargs: Any) -> None:
+        super().__init__(text, **kwargs)
+        self._said = text
+
+    def say(self, text: str) -> None:
+        """Show ``text`` if it is new. One row whatever it says: no layout (that would re-render the whole
+        screen at every status update, console/widgets/status.py)."""
+        if text != self._said:
+            self._said = text
+            self.update(text, layout=False)
 
 
 class CameraPanel(Vertical):
@@ -309,7 +324,7 @@ class CameraPanel(Vertical):
         self.info.set_class(stale or (frame is None and camera_connected is False), "-stale")
         self.set_class(stale, "-stale")
         if frame is None:
-            self.info.update("camera: camera disconnected" if camera_connected is False else "camera: no image yet")
+            self.info.say("camera: camera disconnected" if camera_connected is False else "camera: no image yet")
             return
         h = frame.header
         if stale:
@@ -318,7 +333,7 @@ class CameraPanel(Vertical):
             latency = f" · {frame.latency * 1e3:.0f} ms" if frame.latency is not None else ""
             text = (f"img {h.sequence} · {rate:.1f}/{h.rate:g} fps · age {age or 0.0:.2f} s{latency}"
                     + (" · REDUCED by the link" if h.reduced else ""))  # fmt: skip
-        self.info.update(text)
+        self.info.say(text)
 
     # -- drawing -----------------------------------------------------------------------------------------
     def _hint_for(self, frame: ImageFrame) -> DepthHint | None:

@@ -13,6 +13,7 @@ newest map is kept: a map that arrives before the last one was drawn simply repl
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,6 +111,8 @@ class DepthImage(CellCanvas):
         self.max_range = max_range
         self.table = colour_table(colormap)
         self._styles = self._style_cache()
+        self._segments: dict[int, Segment] = {}
+        """Run segments kept between maps (console/widgets/cells.py); made anew with the colour scale."""
         self._frame: DepthFrame | None = None
         self.frames_drawn = 0
         """Maps laid out for display (the benchmark's 'drawn' count)."""
@@ -126,6 +129,7 @@ class DepthImage(CellCanvas):
         """Switch the colour scale and redraw."""
         self.table = colour_table(name)
         self._styles = self._style_cache()
+        self._segments.clear()
         self._laid_out_for = None
         self.refresh()
 
@@ -145,7 +149,7 @@ class DepthImage(CellCanvas):
         if key == self._laid_out_for:
             return
         self._laid_out_for = key
-        self._strips = layout_strips(frame.depth, cols, rows, self.max_range, self._styles)
+        self._strips = layout_strips(frame.depth, cols, rows, self.max_range, self._styles, self._segments)
         if frame.obstacles:
             mark_obstacles(self._strips, frame.obstacles, fit_size(frame.depth.shape, cols, rows), cols, rows)
         if frame.marker is not None:
@@ -156,7 +160,8 @@ class DepthImage(CellCanvas):
 
 
 def layout_strips(
-    depth: NDArray[np.floating], cols: int, rows: int, max_range: float, styles: dict[int, Style]
+    depth: NDArray[np.floating], cols: int, rows: int, max_range: float, styles: dict[int, Style],
+    segments: dict[int, Segment] | None = None,
 ) -> list[Strip]:
     """The map as ``rows`` strips of ``cols`` cells (centred, half-block pixels); see the module docstring."""
     height, width = depth.shape
@@ -166,7 +171,7 @@ def layout_strips(
     ys, xs = resample_index(height, width, w, h)
     index = quantise(np.asarray(depth)[np.ix_(ys, xs)], max_range)
     pairs = index[0::2].astype(np.int32) * (LEVELS + 1) + index[1::2]  # (h/2, w): top and bottom pixel
-    return pair_strips(pairs, cols, rows, styles.__getitem__)
+    return pair_strips(pairs, cols, rows, styles.__getitem__, segments)
 
 
 BOX_STYLE = Style(color="bright_yellow", bgcolor="black", bold=True)
@@ -273,13 +278,17 @@ class NearestWarning(Static):
         self.nearest: float | None = None
         self.has_map = False
         self.obstacles: tuple[ObstacleMark, ...] = ()
+        self._shown: str | None = None
 
     def show(self, nearest: float | None, *, has_map: bool = True, obstacles: tuple[ObstacleMark, ...] = ()) -> None:
         """Update with the newest map's nearest-obstacle distance (m) and its obstacles (if it lists them)."""
-        self.nearest, self.has_map, self.obstacles = nearest, has_map, obstacles
         near = nearest is not None and nearest < self.threshold
         self.set_class(near, "-near")
-        self.refresh()
+        self.nearest, self.has_map, self.obstacles = nearest, has_map, obstacles
+        shown = self.render()
+        if shown != self._shown:  # repaint only when the words change (two decimals: not with every map)
+            self._shown = shown
+            self.refresh()
 
     def render(self) -> str:
         if not self.has_map:
@@ -295,6 +304,10 @@ class NearestWarning(Static):
         return f"{head} · {listed}" if listed else head
 
 
+SUBTITLE_PERIOD = 0.5
+"""s. How often the depth panel's border follows the map number and valid share."""
+
+
 class DepthPanel(Vertical):
     """Map, legend and warning stacked: the console's left panel."""
 
@@ -308,22 +321,32 @@ class DepthPanel(Vertical):
         self.image = DepthImage(max_range=max_range, colormap=colormap)
         self.legend = DepthLegend(max_range=max_range, colormap=colormap)
         self.warning = NearestWarning(threshold=near_warning)
+        self._subtitle_at = -math.inf
+        self._subtitle_calibrated: bool | None = None
 
     def compose(self) -> ComposeResult:
         yield self.image
         yield self.warning
         yield self.legend
 
-    def show(self, frame: DepthFrame) -> None:
-        """Draw a new map; the border says how much of it is valid and whether depth is calibrated."""
+    def show(self, frame: DepthFrame, now: float | None = None) -> None:
+        """Draw a new map; the border says how much of it is valid and whether depth is calibrated.
+
+        The border's map number and valid share follow at most every ``SUBTITLE_PERIOD`` (``now``, s, default
+        the monotonic clock): a new border repaints the whole panel, at about a third of the cost of drawing
+        the map itself. A change of calibration shows at once.
+        """
         self.image.update_map(frame)
         self.warning.show(frame.nearest, obstacles=frame.obstacles)
-        subtitle = f"map {frame.seq}"
-        if frame.valid_fraction is not None:
-            subtitle += f" · {frame.valid_fraction:.0%} valid"
-        if not frame.calibrated:
-            subtitle += " · UNCALIBRATED: nominal f, B"
-        self.border_subtitle = subtitle
+        now = time.monotonic() if now is None else now
+        if frame.calibrated != self._subtitle_calibrated or now - self._subtitle_at >= SUBTITLE_PERIOD:
+            self._subtitle_at, self._subtitle_calibrated = now, frame.calibrated
+            subtitle = f"map {frame.seq}"
+            if frame.valid_fraction is not None:
+                subtitle += f" · {frame.valid_fraction:.0%} valid"
+            if not frame.calibrated:
+                subtitle += " · UNCALIBRATED: nominal f, B"
+            self.border_subtitle = subtitle
 
     def clear(self) -> None:
         """No map (robot offline)."""

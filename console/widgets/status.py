@@ -10,6 +10,7 @@ notice, an error, a wrapped hint) grows the panel on the screen, not only in the
 
 from __future__ import annotations
 
+from rich.cells import cell_len
 from rich.text import Text
 from textual.widgets import Static
 
@@ -78,8 +79,13 @@ def safety_line(status: LinkStatus | None) -> Text:
 
 
 class AutoHeight(Static):
-    """A text panel whose height follows its text: a new text that changes the number of lines (or may
-    wrap differently) asks for a new layout, so the panel never stays at the height of its first text."""
+    """A text panel whose height follows its text: a new text that needs another number of rows at the
+    panel's width (more lines, or a line that now wraps) asks for a new layout, so the panel never stays at
+    the height of its first text.
+
+    Only then: a layout re-renders the whole screen (about 90 ms at 120x40 with a depth map in view, against a
+    few ms for the panel alone), and the link panel's numbers change width with nearly every status update.
+    """
 
     DEFAULT_CSS = """
     AutoHeight { height: auto; width: 1fr; }
@@ -88,15 +94,30 @@ class AutoHeight(Static):
     def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)  # type: ignore[arg-type]
         self._text = Text()
-        self._shape: tuple[int, ...] = ()
+        self._asked: tuple[int, int] | None = None
+        self.layouts_asked = 0
+        """Layouts this panel asked for (tests and the benchmark count them)."""
 
     def set_text(self, text: Text) -> None:
-        """Show ``text``; lay the screen out again only when its shape (the lines' lengths) changed."""
-        shape = tuple(len(line) for line in text.plain.split("\n"))
+        """Show ``text``; lay the screen out again only when it needs a different number of rows."""
         self._text = text
-        relayout = shape != self._shape
-        self._shape = shape
-        self.refresh(layout=relayout)
+        width = self.size.width
+        if not self.is_mounted or width < 1:
+            self.refresh(layout=True)  # not laid out yet: the first layout measures it
+            return
+        self.refresh()  # repaints, and drops the measures of the old text
+        lines = text.plain.split("\n")
+        if text.plain.endswith("\n") or any(cell_len(line) > width for line in lines):
+            needed = self.get_content_height(self.size, self.app.size, width)  # it wraps: measure it
+        else:
+            needed = len(lines)  # no line wraps: one row a line (the common case, measured cheaply)
+        # a layout when the height is not the one needed, unless it was asked for at this width already (a
+        # panel clipped by its container would otherwise ask at every update)
+        relayout = needed != self.size.height and self._asked != (width, needed)
+        if relayout:
+            self._asked = (width, needed)
+            self.layouts_asked += 1
+            self.refresh(layout=True)
 
     def render(self) -> Text:
         return self._text

@@ -10,6 +10,7 @@ robot runs, console/trail.py) and the distance driven, net and cycle-averaged, a
 from __future__ import annotations
 
 import math
+import time
 
 from rich.text import Text
 from textual.widgets import Static
@@ -18,6 +19,8 @@ from console.trail import Trail
 
 MIN_SPAN = 0.5
 """m. The smallest extent the view shows (a robot standing still is not zoomed in on its sway)."""
+REFRESH = 0.25
+"""s. The view follows the trail at most this often."""
 ARROWS = "→↗↑↖←↙↓↘"
 """Heading arrows, anticlockwise from +x in steps of 45 degrees."""
 _DOT = ((0x01, 0x08), (0x02, 0x10), (0x04, 0x20), (0x40, 0x80))
@@ -40,17 +43,31 @@ class TrailView(Static):
         super().__init__(**kwargs)  # type: ignore[arg-type]
         self.trail = trail
         self._key: object = None
+        self._shown_at = -math.inf
+        self._titles: tuple[str, str] = self._compose_titles()
+        self._rendered: tuple[object, Text] | None = None
 
-    def show(self) -> None:
-        """Redraw if the trail changed."""
+    def show(self, now: float | None = None) -> None:
+        """Redraw if the trail changed, at most every ``REFRESH`` s of ``now`` (s; default the monotonic clock)
+        unless what the trail is changed (true pose / estimate): the trail holds up to thousands of points and
+        the distances go over all of them, while at crawling speed it moves by a dot a second or so."""
         points = self.trail.points
         key = (self.trail.source, len(points), points[-1] if points else None)
-        if key != self._key:
-            self._key = key
-            self.refresh()
+        if key == self._key:
+            return
+        now = time.monotonic() if now is None else now
+        source_changed = not isinstance(self._key, tuple) or self._key[0] != key[0]
+        if not source_changed and now - self._shown_at < REFRESH:
+            return
+        self._key, self._shown_at = key, now
+        self._titles = self._compose_titles()
+        self.refresh()
 
     def titles(self) -> tuple[str, str]:
-        """(border title, border subtitle): what the trail is, and the distance driven and heading."""
+        """(border title, border subtitle) as of the last redraw: what the trail is, the distance driven, heading."""
+        return self._titles
+
+    def _compose_titles(self) -> tuple[str, str]:
         trail = self.trail
         if trail.source == "none" or not trail.points:
             return "trail (top view) · no pose yet", ""
@@ -61,6 +78,12 @@ class TrailView(Static):
                 f"net {100 * net:.0f} cm · driven {100 * path:.0f} cm · {arrow(heading)} {math.degrees(heading):+.0f}°")
 
     def render(self) -> Text:
+        drawn = (self._key, self.size)
+        if self._rendered is None or self._rendered[0] != drawn:
+            self._rendered = drawn, self._draw()
+        return self._rendered[1]
+
+    def _draw(self) -> Text:
         cols, rows = self.size.width, self.size.height
         text = Text(no_wrap=True)
         if cols < 2 or rows < 1 or not self.trail.points:
