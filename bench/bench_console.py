@@ -17,7 +17,12 @@ the server side: the CPU of the web server process and of the console process it
 system time from /proc, over the window); the maps drawn per second are the console's own figure ("drawn
 N/s" on its link line), read from the page's screen (the bytes its WebSocket delivered, through pyte).
 
-Run:  .venv/bin/python bench/bench_console.py [--seconds 10] [--rate 60] [--size 120x40] [--web]
+With ``--cost``: no publisher and no Zenoh; the app against a scripted link in this process, and the CPU time of
+the UI thread (``time.thread_time``: what a busy machine takes away from the wall clock, it does not add here) for
+one map drawn, one status refresh and both in one frame, each averaged over 200 steps. A figure that moves little
+with the machine's load, for comparing two versions of the console.
+
+Run:  .venv/bin/python bench/bench_console.py [--seconds 10] [--rate 60] [--size 120x40] [--web | --cost]
 """
 
 from __future__ import annotations
@@ -133,19 +138,56 @@ async def console(port: int, seconds: float, size: tuple[int, int]) -> dict[str,
         await asyncio.sleep(1.0)  # settle
         ages.clear()
         received0, drawn0, laid0 = link.status().counters["maps"], app.maps_drawn, app.depth.image.frames_drawn
-        wall0, cpu0 = time.monotonic(), time.process_time()
+        wall0, cpu0, ui0 = time.monotonic(), time.process_time(), time.thread_time()
         await asyncio.sleep(seconds)
-        wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
+        wall, cpu, ui = time.monotonic() - wall0, time.process_time() - cpu0, time.thread_time() - ui0
         received, drawn = link.status().counters["maps"] - received0, app.maps_drawn - drawn0
         laid = app.depth.image.frames_drawn - laid0
         malformed = link.status().counters["map_malformed"]
     ages_ms = sorted(a * 1000 for a in ages)
     return {
         "received_per_s": received / wall, "drawn_per_s": drawn / wall, "laid_out_per_s": laid / wall,
-        "cpu_share": cpu / wall, "age_p50_ms": statistics.median(ages_ms),
+        "cpu_share": cpu / wall, "ui_share": ui / wall, "cpu_ms_per_drawn": 1000 * cpu / max(drawn, 1),
+        "age_p50_ms": statistics.median(ages_ms),
         "age_p99_ms": ages_ms[min(len(ages_ms) - 1, int(0.99 * len(ages_ms)))], "age_max_ms": ages_ms[-1],
         "malformed": float(malformed), "seconds": wall,
     }  # fmt: skip
+
+
+async def cost(size: tuple[int, int], count: int = 200) -> dict[str, float]:
+    """UI-thread CPU of one map drawn and one status refresh, in process (see ``--cost``)."""
+    from common.mapcodec import FLAG_CALIBRATED, Nearest, decode_map, encode_map
+    from console.link import MapFrame, depth_m
+    from tests.test_console_app import ScriptedLink, frozen_app, scripted_state
+
+    frames = []
+    for k, d in enumerate(maps(16)):
+        header, disparity = decode_map(encode_map(
+            d, sequence=k, capture_time=0.0, focal_px=300.0, baseline_m=0.06, min_disparity=0, num_disparities=64,
+            nearest=Nearest(0.4 + 0.3 * np.sin(k / 5), 160.0, 120.0), flags=FLAG_CALIBRATED))  # fmt: skip
+        frames.append(MapFrame(header, depth_m(header, disparity), 0.0))
+    link = ScriptedLink(scripted_state())
+    app = frozen_app(link)
+    out: dict[str, float] = {}
+    async with app.run_test(size=size):
+        await asyncio.sleep(1.0)
+        for timer in list(app._timers):  # the app's own polls: this loop drives it
+            timer.stop()
+        await asyncio.sleep(0.2)
+
+        def draw(i: int) -> None:
+            link._map = frames[i % len(frames)]
+            app.poll_map()
+
+        cases = {"map": draw, "status": lambda i: app.poll_status(),
+                 "map_and_status": lambda i: (draw(i), app.poll_status())}  # fmt: skip
+        for name, step in cases.items():
+            t0 = time.thread_time()
+            for i in range(count):
+                step(i)
+                await asyncio.sleep(1 / 30)  # the screen's refresh runs in between, as it does live
+            out[name] = 1000 * (time.thread_time() - t0) / count
+    return out
 
 
 def tree_cpu(pid: int) -> float:
@@ -234,12 +276,25 @@ def main() -> int:
     parser.add_argument("--size", default="120x40", help="terminal size COLSxROWS")
     parser.add_argument("--web", action="store_true", help="through tetra console --web and headless chromium")
     parser.add_argument("--screenshot", metavar="PNG", help="with --web: save the page at the end (docs/img/)")
+    parser.add_argument("--cost", action="store_true",
+                        help="no publisher: the UI thread's CPU per map drawn and per status refresh, in process")
     parser.add_argument("--publisher", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--port", type=int, default=0, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.publisher:
         return publisher(args.port, args.rate, args.seconds)
     cols, rows = (int(v) for v in args.size.split("x"))
+    if args.cost:
+        c = asyncio.run(cost((cols, rows)))
+        both = c["map_and_status"] - c["map"]  # a status refresh in the same frame as a map
+        share = (30 * c["map"] + 10 * both) / 1000
+        print(f"console at {cols}x{rows}, UI thread CPU per step (in process, scripted link, 200 steps each):")
+        print(f"  one map drawn            {c['map']:6.2f} ms   (poll, decode-free layout, the screen's refresh)")
+        print(f"  one status refresh       {c['status']:6.2f} ms   alone, {both:.2f} ms in a frame with a map")
+        print(f"  30 maps/s + 10 Hz status {100 * share:6.1f} % of one core, UI thread only (link thread and Zenoh "
+              "not included)")
+        print(f"reproduce: .venv/bin/python bench/bench_console.py --cost --size {args.size}")
+        return 0
     port = free_port()
     root = str(Path(__file__).resolve().parent.parent)
     # the web console's process starts only once the page connects: keep publishing through its start-up
@@ -269,7 +324,8 @@ def main() -> int:
     print(f"console at {cols}x{rows}, {args.rate:.0f} maps/s published (320x240), {r['seconds']:.1f} s window")
     print(f"  maps received      {r['received_per_s']:6.1f} /s")
     print(f"  maps drawn         {r['drawn_per_s']:6.1f} /s   (goal >= 30)")
-    print(f"  console CPU        {100 * r['cpu_share']:6.1f} % of one core   (goal <= 50 %)")
+    print(f"  console CPU        {100 * r['cpu_share']:6.1f} % of one core   (goal <= 50 %); UI thread "
+          f"{100 * r['ui_share']:.1f} %; {r['cpu_ms_per_drawn']:.1f} ms of CPU per drawn map")
     print(f"  drawn map age      p50 {r['age_p50_ms']:.1f} ms, p99 {r['age_p99_ms']:.1f} ms, "
           f"max {r['age_max_ms']:.1f} ms   (capture -> drawn; no backlog: stays within a frame or two)")
     print(f"  malformed maps     {r['malformed']:.0f}")
