@@ -70,7 +70,8 @@ def logging_to_stderr(level: str | int = logging.INFO, *, queued: bool = False) 
     finally:
         if listener is not None:
             listener.stop()
-        root.handlers, _ = saved[0], root.setLevel(saved[1])
+        root.handlers = saved[0]
+        root.setLevel(saved[1])
 
 
 class BackgroundLoop:

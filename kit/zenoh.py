@@ -64,7 +64,7 @@ class ConsoleZenohSettings(ZenohSettings, frozen=True):
     """The console's ``[zenoh]`` table: the same keys, no router mode, and explicit endpoints by default
     (scouting off: a console that finds a robot by multicast could take control of the wrong one)."""
 
-    mode: Literal["peer", "client"] = "peer"  # type: ignore[assignment]
+    mode: Literal["peer", "client"] = "peer"
     """"peer" (direct or on one LAN) or "client" (through a router)."""
     multicast_scouting: bool = False
     """Find peers by UDP multicast on the LAN. Off by default: explicit endpoints are predictable."""

@@ -91,5 +91,6 @@ def schema_record(name: str) -> tuple[str, bytes]:
     (a protobuf FileDescriptorSet from the foxglove-sdk)."""
     from foxglove.messages import CompressedImage, RawImage
 
-    schema = {DEPTH_SCHEMA_NAME: RawImage, COMPRESSED_SCHEMA_NAME: CompressedImage}[name].get_schema()
+    message: Any = {DEPTH_SCHEMA_NAME: RawImage, COMPRESSED_SCHEMA_NAME: CompressedImage}[name]
+    schema = message.get_schema()
     return schema.encoding, bytes(schema.data)

@@ -183,7 +183,7 @@ class EdgeConfig(Section, frozen=True):
         return resolve_path(path, self.base_dir)
 
     @classmethod
-    def from_mapping(cls, data: object, source: Path | None = None) -> EdgeConfig:  # type: ignore[override]
+    def from_mapping(cls, data: object, source: Path | None = None) -> EdgeConfig:
         """Build from a parsed TOML document; every table is checked, unknown keys anywhere are errors."""
         if not isinstance(data, Mapping):
             raise ConfigError(f"configuration: expected a table, got {data!r}")

@@ -91,7 +91,8 @@ class RecordTap(Protocol):
 
 def zenoh_config(config: EdgeConfig, overrides: Sequence[str] = ()) -> zenoh.Config:
     """The Zenoh session configuration from the [zenoh] table (kit.zenoh: a JSON5 file, the keys, ``--set``)."""
-    return kit_zenoh_config(config.zenoh, base_dir=config.base_dir, overrides=overrides)
+    built: zenoh.Config = kit_zenoh_config(config.zenoh, base_dir=config.base_dir, overrides=overrides)
+    return built
 
 
 ZENOH_FILE_KEYS = (

@@ -108,7 +108,7 @@ class OpenCVCamera(Camera):
         if self._factory is None:
             import cv2
 
-            self._factory = cv2.VideoCapture
+            self._factory = cv2.VideoCapture  # type: ignore[assignment]  # (a class whose stub is overloaded)
         self._stop.clear()
         self._thread = threading.Thread(target=self._reader, name=f"camera-{self.device}", daemon=True)
         self._thread.start()
@@ -219,7 +219,7 @@ class OpenCVCamera(Camera):
             if self.grey and image.ndim == 3:
                 import cv2
 
-                image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+                image = np.asarray(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), np.uint8)
             with self._cond:
                 if not self._latest_taken:
                     self._record_drops(1)

@@ -376,7 +376,7 @@ class Simulation(BackgroundLoop):
     def tip_positions(self) -> FloatArray:
         """m, (4, 3). Limb tips (centre line, xi = 1) in world coordinates."""
         with self.lock:
-            return self.data.site_xpos[self.layout.tip_sites].copy()
+            return np.array(self.data.site_xpos[self.layout.tip_sites], dtype=np.float64)
 
     def tips_in_limb_frames(self) -> FloatArray:
         """m, (4, 3). Each limb's tip in its own base frame {O_j}: comparable with eq. (4)."""
@@ -402,7 +402,7 @@ class Simulation(BackgroundLoop):
     def centre_of_mass(self) -> FloatArray:
         """m, (3,). The whole robot's centre of mass in world coordinates."""
         with self.lock:
-            return self.data.subtree_com[self.layout.hub_body].copy()
+            return np.array(self.data.subtree_com[self.layout.hub_body], dtype=np.float64)
 
     def snapshot(self) -> tuple[float, FloatArray]:
         """``(time, qpos)``: enough to render this instant on another MjData without holding the lock."""

@@ -14,6 +14,7 @@ itself (limb-limb contacts would need a model of the soft shells that this simul
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Final
 
@@ -187,7 +188,7 @@ def build_world(name: str, config: SimConfig | None = None) -> World:
     ``config`` supplies the rough world's ``terrain_height`` and ``terrain_seed`` (defaults otherwise).
     """
     cfg = config if config is not None else SimConfig()
-    builders = {
+    builders: dict[str, Callable[[], World]] = {
         "carpet": carpet,
         "obstacle_course": obstacle_course,
         "ledge": ledge,

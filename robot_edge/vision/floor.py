@@ -41,6 +41,7 @@ import threading
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -435,8 +436,9 @@ def _plane_fit(u: FloatArray, v: FloatArray, d: FloatArray) -> FloatArray | None
 
 
 def _objects(
-    mask: NDArray[np.bool_], z: NDArray[np.float32], g: _Grid, fwd: NDArray[np.float32], left: NDArray[np.float32],
-    ground: NDArray[np.float32], height: NDArray[np.float32], t_dir: NDArray[np.float32], settings: FloorSettings,
+    mask: NDArray[np.bool_], z: NDArray[np.floating[Any]], g: _Grid, fwd: NDArray[np.float32],
+    left: NDArray[np.float32], ground: NDArray[np.float32], height: NDArray[np.float32], t_dir: NDArray[np.float32],
+    settings: FloorSettings,
 ) -> list[tuple[Obstacle, bool]]:  # fmt: skip
     import cv2
 

@@ -23,11 +23,11 @@ def texture(
     for octave in range(octaves):
         step = 2**octave
         small = rng.standard_normal((height // step + 2, width // step + 2)).astype(np.float32)
-        out += cv2.resize(small, (width + 2 * step, height + 2 * step), interpolation=cv2.INTER_CUBIC)[
-            step : step + height, step : step + width
-        ] / (1.0 + octave)
+        grown = np.asarray(cv2.resize(small, (width + 2 * step, height + 2 * step), interpolation=cv2.INTER_CUBIC),
+                           np.float32)  # fmt: skip
+        out += grown[step : step + height, step : step + width] / np.float32(1.0 + octave)
     out = (out - out.mean()) / (out.std() + 1e-6)
-    return np.clip(128.0 + 40.0 * contrast * out, 0, 255).astype(np.float32)
+    return np.asarray(np.clip(128.0 + 40.0 * contrast * out, 0, 255), np.float32)
 
 
 @dataclass(frozen=True)
@@ -58,7 +58,7 @@ class StereoScene:
     def merged(self, bgr: bool = True) -> NDArray[np.uint8]:
         """The side-by-side frame the camera would deliver (BGR or grey)."""
         m = np.hstack([self.left, self.right])
-        return cv2.cvtColor(m, cv2.COLOR_GRAY2BGR) if bgr else m
+        return np.asarray(cv2.cvtColor(m, cv2.COLOR_GRAY2BGR), np.uint8) if bgr else m
 
 
 def render(layers: list[Layer], height: int, width: int, noise: float = 0.0, seed: int = 0) -> StereoScene:
