@@ -91,8 +91,9 @@ class TetraConsole(App[int]):
         clock: Callable[[], float] = time.monotonic,
         camera_graphics: str | None = None,
         layout: str = "auto",
+        driver_class: type | None = None,
     ) -> None:
-        super().__init__()
+        super().__init__(driver_class=driver_class)
         self.link = link
         self.robot_id = robot_id
         self.settings = settings or ConsoleConfig()
@@ -233,7 +234,7 @@ class TetraConsole(App[int]):
             self.stick_view.configure(robot_config.joystick, robot_config.gait)
             self.pressures.p_max = robot_config.pressure.p_max
             self.trail.period = robot_config.gait.period
-        self.stick_view.show(status.stick)
+        self.stick_view.show(status.stick, self.link.stick.name)  # a web page's stick changes name with its pad
         self.robot_panel.show(status)
         self._maybe_probe(status)
         self.link_panel.show(status, self.drawn_rate(), self._probe)
@@ -397,6 +398,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="with --web: address to bind (default 127.0.0.1, this machine only)")
     parser.add_argument("--web-port", type=int, default=8470, metavar="PORT",
                         help="with --web: TCP port (default 8470)")
+    # set by the web server on each page's console process: the page's gamepad arrives through the web driver
+    parser.add_argument("--web-page", action="store_true", help=argparse.SUPPRESS)
     return parser
 
 
@@ -458,8 +461,15 @@ def main(argv: list[str]) -> int:
     from console.input import open_input
     from console.link import ZenohLink
 
+    driver_class = None
     try:
-        stick = open_input(settings.input, robot_config.joystick)
+        if args.web_page and settings.input.kind == "keyboard":  # a browser's page: its keys, and its gamepad
+            from console.input.browser import BrowserPadStick, page_driver
+
+            stick = BrowserPadStick(robot_config.joystick, settings.input.keyboard)
+            driver_class = page_driver()
+        else:
+            stick = open_input(settings.input, robot_config.joystick)
     except ValueError as exc:
         print(f"tetra console: {exc}", file=sys.stderr)
         return 2
@@ -489,7 +499,7 @@ def main(argv: list[str]) -> int:
         # before Textual owns the terminal: textual-image asks it which graphics protocol it speaks
         graphics = detect_graphics(args.camera_view)
         app = TetraConsole(link, robot_id=settings.console.robot, settings=settings, robot_config=robot_config,
-                           camera_graphics=graphics, layout=args.layout)
+                           camera_graphics=graphics, layout=args.layout, driver_class=driver_class)
         try:
             app.run()
         finally:

@@ -1,9 +1,11 @@
 """``tetra console --web`` in a real headless browser: Debian's chromium driven by Playwright.
 
 The page loads (only with the token), shows the robot online, and a key press in the page drives the
-robot: checked on the edge's own state. What the page shows is read by feeding the bytes its xterm.js
-receives over the WebSocket (captured in the page) to a VT emulator (pyte): the same stream, the same
-screen. A screenshot of the page is saved (``TETRA_WEB_SCREENSHOT`` names a PNG to write as well).
+robot: checked on the edge's own state. A gamepad in the browser (``navigator.getGamepads`` replaced by a
+fake in the page: Playwright cannot plug one in) drives it too, only while its deadman is held. What the
+page shows is read by feeding the bytes its xterm.js receives over the WebSocket (captured in the page) to a
+VT emulator (pyte): the same stream, the same screen. A screenshot of the page is saved
+(``TETRA_WEB_SCREENSHOT`` names a PNG to write as well).
 """
 
 from __future__ import annotations
@@ -123,5 +125,64 @@ def test_the_console_in_a_browser_shows_the_robot_and_a_key_drives_it(web_consol
             assert len(shot) > 10_000
             if os.environ.get("TETRA_WEB_SCREENSHOT"):
                 Path(os.environ["TETRA_WEB_SCREENSHOT"]).write_bytes(shot)
+        finally:
+            browser.close()
+
+
+FAKE_PAD = """
+(() => {
+  window.__pad = {x: 0, y: 0, deadman: false, connected: true};
+  const button = (pressed) => ({pressed, touched: pressed, value: pressed ? 1 : 0});
+  navigator.getGamepads = () => {
+    const s = window.__pad;
+    if (!s.connected) return [null, null, null, null];
+    const buttons = Array.from({length: 17}, (_, i) => button(i === 4 && s.deadman));
+    return [{id: "Fake pad (STANDARD GAMEPAD)", index: 0, connected: true, mapping: "standard",
+             timestamp: performance.now(), axes: [s.x, s.y, 0, 0], buttons}, null, null, null];
+  };
+})();
+"""
+"""Script for ``page.add_init_script``: a standard-mapping pad whose stick and deadman the test sets in
+``window.__pad`` (browser y: up is negative)."""
+
+
+def test_a_gamepad_in_the_browser_drives_the_robot_only_with_its_deadman_held(web_console) -> None:  # type: ignore[no-untyped-def]
+    from playwright.sync_api import sync_playwright
+
+    edge, url = web_console
+    executable = chromium()
+    assert status_of(url + "gamepad/made-up-page") == 403  # no cookie: the pad's socket is refused too
+    assert edge.loop is not None
+    loop = edge.loop
+
+    def edge_state():  # type: ignore[no-untyped-def]
+        return loop.snapshot(time.monotonic(), None)
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=executable, args=["--no-sandbox", "--disable-gpu"])
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page.add_init_script(CAPTURE)
+            page.add_init_script(FAKE_PAD)
+            page.goto(url + f"?token={TOKEN}")
+            screen = PageScreen(page)
+            screen.wait_for("ONLINE", "control this console", "e-stop off", timeout=90)
+            page.locator(".textual-terminal").click()  # focused: the page sends the pad
+            # stick full forward, deadman not held: the console says so and the robot stays at rest
+            page.evaluate("Object.assign(window.__pad, {x: 0, y: -1, deadman: false})")
+            screen.wait_for("[browser gamepad]", "deadman released", timeout=30)
+            end = time.monotonic() + 3.0
+            while time.monotonic() < end:
+                assert edge_state().gait.mode == "rest", edge_state().gait
+                page.wait_for_timeout(100)
+            # the deadman held: the robot crawls forward
+            page.evaluate("window.__pad.deadman = true")
+            wait_until(lambda: edge_state().gait.mode == "forward" and edge_state().gait.rho3 > 0.02,
+                       "the edge crawling forward from the browser's pad", timeout=60)
+            screen.wait_for("→ forward", timeout=30)
+            # the pad unplugged while pushed forward: the stick centres, the keyboard is back
+            page.evaluate("window.__pad.connected = false")
+            wait_until(lambda: edge_state().gait.mode == "rest", "the robot at rest once the pad went", timeout=30)
+            screen.wait_for("[keyboard]", timeout=30)
         finally:
             browser.close()
