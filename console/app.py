@@ -458,10 +458,11 @@ def main(argv: list[str]) -> int:
         return serve(argv, args.web_host, args.web_port)
 
     from console.controls import OperatorControls
-    from console.input import open_input
+    from console.input import StickInput, open_input
     from console.link import ZenohLink
 
     driver_class = None
+    stick: StickInput
     try:
         if args.web_page and settings.input.kind == "keyboard":  # a browser's page: its keys, and its gamepad
             from console.input.browser import BrowserPadStick, page_driver

@@ -162,7 +162,7 @@ def page_driver() -> type:
     """Textual's web driver, passing the server's pad readings to the app's stick (a :class:`BrowserPadStick`)."""
     from textual.drivers.web_driver import WebDriver
 
-    class PadWebDriver(WebDriver):  # type: ignore[misc]
+    class PadWebDriver(WebDriver):
         def on_meta(self, packet_type: str, payload: dict[str, object]) -> None:
             if packet_type == GAMEPAD_META:
                 stick = getattr(getattr(self._app, "link", None), "stick", None)
