@@ -149,6 +149,27 @@ def test_bad_image_tables_are_config_errors_naming_the_key(table: dict[str, Any]
         EdgeConfig.from_mapping({"robot_id": "r1", "image": table})
 
 
+def test_a_typo_in_the_image_table_names_the_key_meant(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    path = tmp_path / "robot.toml"
+    path.write_text('robot_id = "r1"\n[image]\nrate = 10.0\nqualty = 40\n')
+    with pytest.raises(ConfigError, match=r"unknown key 'image.qualty' in \[image\] \(did you mean 'quality'\?\)"):
+        EdgeConfig.load(path)
+
+
+def test_the_image_table_is_checked_however_it_is_made() -> None:
+    import typing
+
+    from common.imagemsg import CODECS, LAYOUTS
+    from robot_edge.vision.image_config import Codec, Source
+
+    assert set(typing.get_args(Codec)) == set(CODECS) and set(typing.get_args(Source)) == set(LAYOUTS)
+    with pytest.raises(ConfigError, match=r"image.rate = -1.0: allowed range is \(0.0, 120.0\]"):
+        ImageFeedConfig(rate=-1.0)
+    with pytest.raises(ConfigError, match=r"image\.min_quality"):
+        ImageFeedConfig().replace(quality=20)  # below min_quality 25: a replace is checked too
+    assert ImageFeedConfig.from_mapping(None) == ImageFeedConfig()  # no table: the defaults
+
+
 def test_the_edge_config_carries_the_image_table() -> None:
     config = EdgeConfig.from_mapping({"robot_id": "r1", "image": {"rate": 5.0, "quality": 40}})
     assert config.image == ImageFeedConfig(rate=5.0, quality=40)
