@@ -8,17 +8,18 @@ the caller passes the sample and dt, so tests drive them tick by tick.
 Yaw-rate tracking (:class:`YawRateController`). While crawling, the stick's x is a yaw-rate command instead of the
 eq. (10) radius difference: full stick is ``yaw_rate_max`` (stick right: clockwise going forward, anti-clockwise
 reversing, as the open-loop map), and the crawl runs straight (``sigma_x = 0``: both rear radii ``|sigma_y| - D``)
-with a trim ``GaitCommand.turn_trim`` (+ on Limb3, - on Limb4) from a PI controller on the measured yaw rate. With
-the stick straight (``|sigma_x| <= D``) it holds the heading the robot had when the stick came straight: the heading
-error becomes a yaw-rate command (``heading_gain``). The body yaws back and forth by about 13 degrees every gait
-cycle, so the controller looks only at whole cycles: the yaw rate is the mean of the world-vertical angular rate
-over the last gait period, the heading the mean unwrapped heading over the last period. In-place turns (stick on the
-x axis) and manoeuvres pass through unchanged.
+with a trim ``GaitCommand.turn_trim`` (+ on Limb3, - on Limb4): a feedforward from the commanded rate plus a PI on
+the heading error against a reference that advances at the commanded rate, so the rate's error vanishes on average.
+With the stick straight (``|sigma_x| <= D``) the reference stands still: heading hold, from the heading the robot
+had when the stick came straight. The body yaws back and forth by about 13 degrees every gait cycle, so the
+controller looks only at whole cycles: heading and reference are compared as their means over the last gait
+period. In-place turns (stick on the x axis) and manoeuvres pass through unchanged.
 
 Roll stabilisation (:class:`RollStabiliser`). The crawl rolls the body about 24 degrees each way every cycle (the
 nearly vertical tip circles against the tripod, docs/simulation.md). Limb1, the body limb on top, bends against the
-measured roll: ``GaitCommand.roll_bend = -(roll_gain * roll + roll_rate_gain * roll rate)`` towards the low side,
-limited to ``roll_reach``, which moves its mass (and the camera's) back over the support.
+measured roll: ``GaitCommand.roll_bend = -(roll_gain * roll + roll_rate_gain * roll rate)``, towards the high side
+(a roll to the left, left side low, bends it right), limited to ``roll_reach``, which moves its mass (and the
+camera's) back over the support.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from typing import Annotated, ClassVar
 import numpy as np
 
 from common.config import Section, between
-from common.gait import GaitCommand
+from common.gait import RADIUS_RATIO_MIN, GaitCommand
 from common.protocol import CONTROLLERS
 from common.remap import ORIENTATIONS
 from robot_edge.imu.base import ImuSample
@@ -48,15 +49,19 @@ class SteeringConfig(Section, frozen=True):
     """Yaw-rate tracking and heading hold while crawling."""
     roll: bool = False
     """Roll stabilisation with Limb1."""
-    yaw_rate_max: Annotated[float, between(0.0, 2.0, "rad/s", lo_open=True)] = math.radians(2.0)
-    """rad/s. Yaw rate commanded at full stick x (the open-loop turning crawl reaches about 2.4 deg/s at period 2 s:
-    docs/simulation.md)."""
-    yaw_kp: Annotated[float, between(0.0, 10.0, "m s/rad")] = 0.3
-    """m s/rad. Proportional gain from the yaw-rate error to the trim."""
-    yaw_ki: Annotated[float, between(0.0, 10.0, "m/rad")] = 0.08
-    """m/rad. Integral gain."""
-    heading_gain: Annotated[float, between(0.0, 10.0, "1/s")] = 0.1
-    """1/s. Heading hold: yaw-rate command per radian of heading error."""
+    yaw_rate_max: Annotated[float, between(0.0, 2.0, "rad/s", lo_open=True)] = math.radians(1.5)
+    """rad/s. Yaw rate commanded at full stick x. 1.5 deg/s is within what the trim can give at full forward stick
+    over the spread (at the slow corner, period 3 s, about 1.6-2 deg/s; docs/simulation.md "Closed loop")."""
+    yaw_feedforward: Annotated[float, between(0.0, 10.0, "m cycle/rad")] = 0.3
+    """m per (rad per gait cycle). Trim for a commanded turn before any error: the commanded rate times the period
+    times this (the inverse of the open-loop turn per cycle per metre of trim, docs/simulation.md)."""
+    yaw_kp: Annotated[float, between(0.0, 10.0, "m/rad")] = 1.0
+    """m/rad. Proportional gain from the heading error (reference minus heading, cycle means) to the trim."""
+    yaw_ki: Annotated[float, between(0.0, 10.0, "m/rad")] = 0.02
+    """m/rad per gait cycle. Integral gain: the trim grows by this times the heading error every period."""
+    heading_error_max: Annotated[float, between(0.0, 3.2, "rad", lo_open=True)] = math.radians(10.0)
+    """rad. Largest heading error the loop carries: a robot that falls further behind (or ahead of) the reference
+    drags it along, so after a saturated stretch it turns at the commanded rate again instead of catching up."""
     trim_max: Annotated[float, between(0.0, 0.12, "m")] = 0.04
     """m. Largest trim (each rear radius moves by at most this)."""
     roll_gain: Annotated[float, between(0.0, 10.0, "m/rad")] = 0.25
@@ -106,7 +111,19 @@ class _CycleWindow:
 
 
 class YawRateController:
-    """Yaw-rate tracking and heading hold (see the module docstring)."""
+    """Yaw-rate tracking and heading hold (see the module docstring).
+
+    A heading reference advances at the commanded rate (it stands still with the stick straight: heading hold); the
+    trim is a feedforward from the commanded rate plus a PI on the reference's cycle mean minus the heading's cycle
+    mean (both over the same last period, so both lag alike and the body's swing within a cycle averages out). A
+    loop on the heading rather than on the rate makes the rate's error vanish on average: whatever heading the robot
+    loses it must make up. When the stick comes back straight the reference is re-anchored on the heading, so the
+    robot stops turning where it is instead of catching up a lag.
+
+    The trim is kept within ``trim_max`` and within what keeps the weaker rear radius at least
+    :data:`common.gait.RADIUS_RATIO_MIN` of the stronger (below that ratio the simulated robot turns the wrong way:
+    docs/simulation.md "Steering"), which the straight crawl's radius ``|sigma_y| - D`` gives.
+    """
 
     def __init__(self, config: SteeringConfig, dead_zone: float, sigma_max: float) -> None:
         self.config = config
@@ -114,18 +131,32 @@ class YawRateController:
         self.sigma_max = sigma_max
         self.rate = _CycleWindow()
         self.heading_mean = _CycleWindow()
+        self.reference_mean = _CycleWindow()
         self.heading = 0.0
         """rad. Unwrapped heading of the role frame, from the IMU's orientation."""
+        self.commanded = 0.0
+        """rad. The commanded rate integrated since the start (the reference without its anchor)."""
+        self.anchor: float | None = None
+        """rad. Reference = :attr:`commanded` + anchor (None until the first whole cycle of samples)."""
         self._last_heading: float | None = None
         self._last_time: float | None = None
+        self._turning = False
         self.integral = 0.0
-        self.hold: float | None = None
-        """rad. The heading held while the stick is straight (None while turning or not crawling)."""
+        """rad s. Integral of the heading error."""
         self.command_rate = 0.0
         """rad/s. The yaw rate asked for on the last tick."""
         self.measured_rate = 0.0
         """rad/s. The cycle-mean yaw rate on the last tick."""
+        self.error = 0.0
+        """rad. Cycle-mean reference minus cycle-mean heading on the last tick."""
         self.trim = 0.0
+
+    @property
+    def hold(self) -> float | None:
+        """rad. The heading held while the stick is straight (None while turning or not crawling)."""
+        if self.anchor is None or self._turning:
+            return None
+        return self.commanded + self.anchor
 
     def observe(self, sample: ImuSample, orientation: int, period: float) -> None:
         """Feed one IMU sample (each new sample once)."""
@@ -140,11 +171,19 @@ class YawRateController:
         self._last_time = sample.time
         self.rate.add(sample.time, yaw_rate, period)
         self.heading_mean.add(sample.time, self.heading, period)
+        self.reference_mean.add(sample.time, self.commanded, period)
 
     def reset(self) -> None:
         self.integral = 0.0
-        self.hold = None
+        self.anchor = None
         self.trim = 0.0
+        self._turning = False
+
+    def trim_limit(self, sigma_y: float) -> float:
+        """m. Largest |trim| for the straight crawl at ``sigma_y``: ``trim_max``, and the radius ratio's bound."""
+        mean = max(0.0, abs(sigma_y) - self.dead_zone)  # eq. (10) with sigma_x = 0: both rear radii
+        ratio = RADIUS_RATIO_MIN
+        return min(self.config.trim_max, mean * (1.0 - ratio) / (1.0 + ratio))
 
     def command(self, command: GaitCommand, dt: float, period: float) -> GaitCommand:
         """The command to send instead of ``command`` (open loop unless crawling)."""
@@ -153,37 +192,41 @@ class YawRateController:
         if command.manoeuvre is not None or abs(sy) <= dz or self._last_time is None:
             self.reset()
             return command
-        if not self.rate.full(self._last_time, period):
-            # less than one cycle of samples since the start: crawl straight, no trim yet
-            self.hold = None
-            return replace(command, sigma_x=0.0, turn_trim=0.0)
         forward = 1.0 if sy > 0.0 else -1.0
-        measured = self.rate.mean
-        if abs(sx) > dz:
-            self.hold = None
-            span = max(c.yaw_rate_max, 1e-9)
+        turning = abs(sx) > dz
+        if turning:
             level = min(1.0, (abs(sx) - dz) / (self.sigma_max - dz))
             # stick right: clockwise going forward, anti-clockwise reversing (docs/simulation.md)
-            wanted = -forward * math.copysign(level * span, sx)
+            wanted = -forward * math.copysign(level * c.yaw_rate_max, sx)
         else:
-            if self.hold is None:
-                self.hold = self.heading_mean.mean
-            error = self.hold - self.heading_mean.mean
-            wanted = max(-c.yaw_rate_max, min(c.yaw_rate_max, c.heading_gain * error))
-        error_rate = wanted - measured
+            wanted = 0.0
+        self.commanded += wanted * dt
+        if not self.heading_mean.full(self._last_time, period):
+            # less than one cycle of samples since the start: crawl straight, no trim yet
+            self.anchor = None
+            return replace(command, sigma_x=0.0, turn_trim=0.0)
+        if self.anchor is None or (self._turning and not turning):  # start, or the stick came straight: hold here
+            self.anchor = self.heading_mean.mean - self.reference_mean.mean
+            self.integral = 0.0  # what it held was the deficit of the turn
+        self._turning = turning
+        error = self.reference_mean.mean + self.anchor - self.heading_mean.mean
+        if abs(error) > c.heading_error_max:  # a robot that cannot follow drags the reference along (no catch-up)
+            excess = error - math.copysign(c.heading_error_max, error)
+            self.anchor -= excess
+            error -= excess
         # + trim turns a forward crawl clockwise and a backward one anti-clockwise
         plant_sign = -forward
-        limit = c.trim_max
-        integral = self.integral + error_rate * dt
-        if c.yaw_ki > 0.0:
-            bound = limit / c.yaw_ki
+        limit = self.trim_limit(sy)
+        integral = self.integral + error * dt
+        if c.yaw_ki > 0.0 and limit > 0.0:
+            bound = limit * period / c.yaw_ki
             integral = max(-bound, min(bound, integral))
-        trim = plant_sign * (c.yaw_kp * error_rate + c.yaw_ki * integral)
+        trim = plant_sign * (c.yaw_feedforward * wanted * period + c.yaw_kp * error + c.yaw_ki * integral / period)
         if abs(trim) > limit:  # saturated: keep the integral from winding up further
             trim = math.copysign(limit, trim)
         else:
             self.integral = integral
-        self.command_rate, self.measured_rate, self.trim = wanted, measured, trim
+        self.command_rate, self.measured_rate, self.error, self.trim = wanted, self.rate.mean, error, trim
         return replace(command, sigma_x=0.0, turn_trim=trim)
 
 

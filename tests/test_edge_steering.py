@@ -57,7 +57,7 @@ def test_yaw_rate_tracking_turns_the_stick_into_a_trimmed_straight_crawl() -> No
     straight = 0.08 - robot.joystick.dead_zone
     assert out.rho3 > straight > out.rho4
     assert out.rho3 - straight == pytest.approx(straight - out.rho4)
-    assert steering.yaw is not None and steering.yaw.command_rate == pytest.approx(-math.radians(2.0))
+    assert steering.yaw is not None and steering.yaw.command_rate == pytest.approx(-steering.config.yaw_rate_max)
 
 
 def test_a_stale_imu_sample_leaves_the_loop_open() -> None:

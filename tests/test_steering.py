@@ -49,10 +49,12 @@ def test_stick_x_becomes_a_yaw_rate_command_trimmed_the_right_way() -> None:
     # reversing, stick left: clockwise, less Limb3
     c = YawRateController(cfg, DZ, SMAX)
     assert _run(c, GaitCommand(sigma_x=-SMAX, sigma_y=-0.08), 0.0, 4.0).turn_trim < 0.0
-    # forward, already turning clockwise at exactly the command: the trim settles where it is, no further push
+    # forward, already turning clockwise at exactly the command: no heading error builds up, the trim is the
+    # feedforward alone
     c = YawRateController(cfg, DZ, SMAX)
-    out = _run(c, GaitCommand(sigma_x=SMAX, sigma_y=0.08), -cfg.yaw_rate_max, 4.0)
-    assert out.turn_trim == pytest.approx(0.0, abs=1e-12)
+    out = _run(c, GaitCommand(sigma_x=SMAX, sigma_y=0.08), -cfg.yaw_rate_max, 8.0)
+    assert c.error == pytest.approx(0.0, abs=1e-9)
+    assert out.turn_trim == pytest.approx(cfg.yaw_feedforward * cfg.yaw_rate_max * PERIOD)
 
 
 def test_heading_hold_pulls_a_drifting_straight_crawl_back() -> None:
@@ -60,7 +62,7 @@ def test_heading_hold_pulls_a_drifting_straight_crawl_back() -> None:
     # the robot drifts anti-clockwise at 1 deg/s while the stick is straight: trim towards clockwise (+)
     out = _run(c, GaitCommand(sigma_y=0.1), math.radians(1.0), 6.0)
     assert out.turn_trim > 0.0 and c.hold is not None
-    assert c.command_rate < 0.0  # the heading error asks for a clockwise rate
+    assert c.command_rate == 0.0 and c.error < 0.0  # ahead of the held heading, anti-clockwise: turn back
 
 
 def test_the_trim_is_bounded_and_the_integral_does_not_wind_up() -> None:
@@ -68,10 +70,32 @@ def test_the_trim_is_bounded_and_the_integral_does_not_wind_up() -> None:
     c = YawRateController(cfg, DZ, SMAX)
     out = _run(c, GaitCommand(sigma_x=SMAX, sigma_y=0.08), 0.0, 60.0)  # a robot that never turns
     assert out.turn_trim == pytest.approx(0.02)
-    assert abs(cfg.yaw_ki * c.integral) <= 0.02 + 1e-12
-    # the robot now turns too fast: the trim comes off at once instead of after a minute of unwinding
-    later = _run(c, GaitCommand(sigma_x=SMAX, sigma_y=0.08), -5 * cfg.yaw_rate_max, 3.0, t0=60.0)
+    assert abs(cfg.yaw_ki * c.integral / PERIOD) <= 0.02 + 1e-12
+    # the robot now turns too fast: the trim comes off within three cycles instead of after a minute of unwinding
+    # (nor does the reference make it catch up the minute's lost heading: heading_error_max)
+    later = _run(c, GaitCommand(sigma_x=SMAX, sigma_y=0.08), -5 * cfg.yaw_rate_max, 3 * PERIOD,
+                 heading0=5 * cfg.yaw_rate_max * 60.0, t0=60.0)  # the heading goes on from where it was
     assert later.turn_trim < 0.02
+
+
+def test_the_trim_never_drops_the_weaker_radius_below_half_the_stronger() -> None:
+    # at half stick both rear radii are 0.05 m: a trim beyond 0.05 / 3 would turn the robot the wrong way
+    c = YawRateController(SteeringConfig(yaw_rate=True), DZ, SMAX)
+    out = _run(c, GaitCommand(sigma_x=SMAX, sigma_y=0.06), 0.0, 30.0)  # a robot that never turns
+    strong, weak = 0.05 + out.turn_trim, 0.05 - out.turn_trim
+    assert out.turn_trim == pytest.approx(c.trim_limit(0.06)) and weak / strong == pytest.approx(0.5)
+
+
+def test_heading_hold_re_anchors_when_the_stick_comes_straight() -> None:
+    c = YawRateController(SteeringConfig(yaw_rate=True), DZ, SMAX)
+    # a robot that turns only half as fast as asked lags the reference ...
+    rate = -0.5 * c.config.yaw_rate_max
+    _run(c, GaitCommand(sigma_x=SMAX, sigma_y=0.1), rate, 10.0)
+    assert c.error < 0.0 and c.hold is None
+    # ... and when the stick comes straight it holds where it is instead of catching up
+    out = _run(c, GaitCommand(sigma_y=0.1), 0.0, 0.02, heading0=rate * 10.0, t0=10.0)
+    assert c.hold is not None and abs(c.error) < 1e-9 and c.integral == 0.0
+    assert out.turn_trim == pytest.approx(0.0, abs=1e-9)  # no push to make up the turn's lag
 
 
 def test_in_place_turns_and_manoeuvres_pass_through_and_reset() -> None:
