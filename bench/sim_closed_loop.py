@@ -55,10 +55,12 @@ def _load() -> str:
     return f"load average {one:.1f} (1 min), {five:.1f} (5 min) on {os.cpu_count()} CPUs"
 
 
-def _setup(point: tuple[float, float, float], sim_changes: dict[str, object], gravity: np.ndarray | None
-           ) -> tuple[RobotConfig, Simulation]:
+def _setup(point: tuple[float, float, float], sim_changes: dict[str, object], gravity: np.ndarray | None,
+           module_radius: float | None = None) -> tuple[RobotConfig, Simulation]:
     period, friction, stiffness = point
     robot = RobotConfig(gait=GaitConfig(period=period))
+    if module_radius is not None:
+        robot = robot.replace(module=robot.module.replace(radius=module_radius))
     base = SimConfig()
     sim_cfg = base.replace(ground_friction=base.ground_friction * friction, tip_friction=base.tip_friction * friction,
                            limb_stiffness=stiffness, **sim_changes)
@@ -95,8 +97,8 @@ class _GravityImu:
 
 def run(point: tuple[float, float, float], command: GaitCommand, seconds: float, warmup: float,
         steering: SteeringConfig | None, *, sim_changes: dict[str, object] | None = None,
-        gravity: np.ndarray | None = None) -> Trial:
-    robot, sim = _setup(point, sim_changes or {}, gravity)
+        gravity: np.ndarray | None = None, module_radius: float | None = None) -> Trial:
+    robot, sim = _setup(point, sim_changes or {}, gravity, module_radius)
     controllers: object = None
     if steering is not None:
         j = robot.joystick
@@ -115,12 +117,13 @@ def drift(points: tuple[tuple[float, float, float], ...], seconds: float, warmup
     print("| point | loop | drift deg/min | heading change deg | forward mm/s | peak roll deg |")
     print("| --- | --- | ---: | ---: | ---: | ---: |")
     for point in points:
-        for label, cfg in (("open", None), ("heading hold", SteeringConfig(yaw_rate=True))):
+        for label, cfg in (("open", None), ("heading hold", SteeringConfig(yaw_rate=True)),
+                           ("heading hold + roll", SteeringConfig(yaw_rate=True, roll=True))):
             t = run(point, GaitCommand(sigma_y=FULL), seconds, warmup, cfg)
             c = t.cycle
             print(f"| {_name(point)} | {label} | {math.degrees(c.yaw_rate) * 60:+.2f} | "
                   f"{math.degrees(c.heading_change):+.1f} | {c.forward_speed * 1000:.1f} | "
-                  f"{math.degrees(t.max_roll):.1f} |", flush=True)
+                  f"{math.degrees(t.max_roll_after_warmup):.1f} |", flush=True)
 
 
 def yaw(points: tuple[tuple[float, float, float], ...], seconds: float, warmup: float, forward: float) -> None:
@@ -140,19 +143,26 @@ def yaw(points: tuple[tuple[float, float, float], ...], seconds: float, warmup: 
                   f"{(c.yaw_rate - wanted) / abs(wanted):+.0%} | {c.forward_speed * 1000:.1f} |", flush=True)
 
 
+def _roll_cfg(cfg: SteeringConfig) -> str:
+    return (f"roll_limit {math.degrees(cfg.roll_limit):g} deg, roll_gain {cfg.roll_gain:g} m/rad, roll_rate_gain "
+            f"{cfg.roll_rate_gain:g} m s/rad, roll_reach {cfg.roll_reach:g} m")
+
+
 def roll(points: tuple[tuple[float, float, float], ...], seconds: float, warmup: float, cfg: SteeringConfig) -> None:
-    print(f"\n## roll: straight crawl (stick (0, {FULL})), roll stabilisation (roll_gain {cfg.roll_gain:g} m/rad, "
-          f"roll_rate_gain {cfg.roll_rate_gain:g} m s/rad, roll_reach {cfg.roll_reach:g} m), {seconds:g} s")
-    print("| point | loop | peak roll deg | forward mm/s | speed change | tipping events |")
-    print("| --- | --- | ---: | ---: | ---: | ---: |")
+    print(f"\n## roll: straight crawl (stick (0, {FULL})), roll stabilisation ({_roll_cfg(cfg)}), {seconds:g} s, "
+          f"cycle means and peak roll after {warmup:g} s (peak over the whole run in brackets)")
+    print("| point | loop | peak roll deg | peak pitch deg | forward mm/s | speed change | drift deg/min | tipping events |")  # noqa: E501
+    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     for point in points:
         base = None
         for label, c in (("open", None), ("roll", cfg)):
             t = run(point, GaitCommand(sigma_y=FULL), seconds, warmup, c)
             v = t.cycle.forward_speed
             base = v if base is None else base
-            print(f"| {_name(point)} | {label} | {math.degrees(t.max_roll):.1f} | {v * 1000:.1f} | "
-                  f"{(v - base) / base:+.0%} | {t.tipping_events} |", flush=True)
+            print(f"| {_name(point)} | {label} | {math.degrees(t.max_roll_after_warmup):.1f} "
+                  f"({math.degrees(t.max_roll):.1f}) | {math.degrees(t.max_pitch):.1f} | {v * 1000:.1f} | "
+                  f"{(v - base) / base:+.0%} | {math.degrees(t.cycle.yaw_rate) * 60:+.2f} | {t.tipping_events} |",
+                  flush=True)
 
 
 def tip(args: argparse.Namespace, cfg: SteeringConfig) -> None:
@@ -161,12 +171,13 @@ def tip(args: argparse.Namespace, cfg: SteeringConfig) -> None:
     changes: dict[str, object] = {"payload_mass": args.tip_payload} if args.tip_payload else {}
     point = (args.tip_period, 1.0, 1.0)
     print(f"\n## tip: straight crawl (stick (0, {FULL})), period {args.tip_period:g} s, cross slope "
-          f"{args.tip_slope:g} deg (right side down), payload {args.tip_payload:g} kg on Limb1, {args.seconds:g} s")
+          f"{args.tip_slope:g} deg (right side down), payload {args.tip_payload:g} kg on Limb1, module radius "
+          f"{args.tip_module_radius * 1000:g} mm, {args.seconds:g} s; roll stabilisation: {_roll_cfg(cfg)}")
     print("| loop | tipping events | peak tilt deg | peak roll deg | forward mm/s | upright at the end |")
     print("| --- | ---: | ---: | ---: | ---: | ---: |")
     for label, c in (("open", None), ("roll", cfg)):
         t = run(point, GaitCommand(sigma_y=FULL), args.seconds, args.tip_period, c, sim_changes=changes,
-                gravity=gravity)
+                gravity=gravity, module_radius=args.tip_module_radius)
         print(f"| {label} | {t.tipping_events} | {math.degrees(t.max_tilt):.1f} | {math.degrees(t.max_roll):.1f} | "
               f"{t.cycle.forward_speed * 1000:.1f} | {t.final_upright:+.2f} |", flush=True)
 
@@ -184,11 +195,14 @@ def main() -> int:
     parser.add_argument("--tip-period", type=float, default=1.5)
     parser.add_argument("--tip-slope", type=float, default=0.0, help="deg, across (right side down)")
     parser.add_argument("--tip-payload", type=float, default=0.0, help="kg on Limb1's tip")
+    parser.add_argument("--tip-module-radius", type=float, default=RobotConfig().module.radius,
+                        help="m; the PMAs' distance from the limb's centre line (0.0055: nothing clips)")
+    parser.add_argument("--roll-limit", type=float, default=math.degrees(SteeringConfig().roll_limit), help="deg")
     args = parser.parse_args()
     modes = args.mode or ["drift", "yaw", "roll", "tip"]
     points = SPREAD[args.spread]
     roll_cfg = SteeringConfig(roll=True, roll_gain=args.roll_gain, roll_rate_gain=args.roll_rate_gain,
-                              roll_reach=args.roll_reach)
+                              roll_reach=args.roll_reach, roll_limit=math.radians(args.roll_limit))
     started = time.monotonic()
     print(f"# closed loop in the simulation; {_load()} at the start")
     if "drift" in modes:

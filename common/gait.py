@@ -169,6 +169,11 @@ class GaitCommand:
     roll_bend: float = 0.0
     """m. Beyond the paper: the edge's roll stabiliser bends Limb1's tip this far towards +Y of the role frame (the
     robot's left), on top of the CoG shift's bend along X; kept within rho_max. Ignored at rest and in manoeuvres."""
+    in_phase: float = 0.0
+    """Beyond the paper: the edge's roll stabiliser moves role Limb4's crawl phase this fraction of the way from
+    ``limb4_phase`` onto ``limb3_phase``, in [0, 1]. At 1 the rear limbs are each other's mirror image at every
+    instant (they touch down together): the body pitches instead of rolling (docs/simulation.md "Closed loop").
+    Slewed over half a gait period; used only while crawling."""
 
     def __post_init__(self) -> None:
         # Built for every intent on the robot side: the common case (two floats, defaults) is checked
@@ -185,6 +190,9 @@ class GaitCommand:
                         or abs(value) > TRIM_LIMIT):
                     raise ValueError(f"GaitCommand.{name} = {value!r} m: expected a finite number within "
                                      f"+-{TRIM_LIMIT} m")
+        p = self.in_phase
+        if p != 0.0 and (isinstance(p, bool) or not isinstance(p, int | float) or not 0.0 <= p <= 1.0):
+            raise ValueError(f"GaitCommand.in_phase = {p!r}: expected a number in [0, 1]")
         if self.cog_shift not in _COG_CHOICES:
             raise ValueError(f"GaitCommand.cog_shift = {self.cog_shift!r}: allowed values are {_COG_CHOICES}")
         if self.manoeuvre is not None and self.manoeuvre not in _MANOEUVRE_CHOICES:
@@ -215,6 +223,8 @@ class GaitState(NamedTuple):
     """m. Slewed turn trim (GaitCommand.turn_trim) applied to the crawl radii of role Limbs 3 and 4."""
     roll: float = 0.0
     """m. Slewed sideways bend of Limb1 (GaitCommand.roll_bend)."""
+    in_phase: float = 0.0
+    """Slewed GaitCommand.in_phase."""
 
 
 class GaitOutput(NamedTuple):
@@ -324,6 +334,9 @@ class GaitCore:
         self._rest_decision = StickDecision(GaitMode.REST, 0.0, 0.0, 0.0)
         # modes in which the roll stabiliser may bend Limb1 (the gaits, not rest or the manoeuvres)
         self._roll_modes = frozenset((GaitMode.FORWARD, GaitMode.BACKWARD, GaitMode.TURN_LEFT, GaitMode.TURN_RIGHT))
+        self._crawl_indices = frozenset(MODES.index(m) for m in (GaitMode.FORWARD, GaitMode.BACKWARD))
+        self._in_phase_shift = gait.limb3_phase - gait.limb4_phase
+        """rad. What GaitState.in_phase = 1 adds to role Limb4's crawl phase."""
         # Per orientation: physical limb index (0..3) of every role, and cos/sin of every role's twist.
         self._orientations: tuple[tuple[tuple[int, ...], tuple[float, ...], tuple[float, ...], tuple[float, ...]], ...]
         self._orientations = tuple(
@@ -445,13 +458,17 @@ class GaitCore:
             trim = _slew(trim, trim_target, max_step)
         if roll != roll_target:
             roll = _slew(roll, roll_target, max_step)
+        in_phase = state.in_phase
+        in_phase_target = command.in_phase if crawling and not switching else 0.0
+        if in_phase != in_phase_target:  # over half a period: a brief asymmetry, never a jump of Limb4's tip
+            in_phase = _slew(in_phase, in_phase_target, 2.0 * dt * self._inv_period)
 
         # 5. an orientation change takes effect once the robot is at rest (all limbs straight)
         if (switching and weights[_REST] == 1.0 and r2 == 0.0 and r3 == 0.0 and r4 == 0.0 and cog == 0.0
                 and trim == 0.0 and roll == 0.0):
             orientation = command.orientation
 
-        new_state = GaitState(phase, mode, weights, (r2, r3, r4), cog, orientation, trim, roll)
+        new_state = GaitState(phase, mode, weights, (r2, r3, r4), cog, orientation, trim, roll, in_phase)
         return new_state, self._output(new_state)
 
     # -----------------------------------------------------------------------------------------------
@@ -483,25 +500,32 @@ class GaitCore:
         elif cog != 0.0:  # 4. Limb1's CoG shift: towards +X (theta 0) or -X (theta pi) of the role frame
             theta = (0.0 if cog > 0.0 else math.pi) - twists[0]
             bent.append((limbs[0], abs(cog) * self._cog_reach, math.cos(theta), math.sin(theta), theta))
+        shift4 = state.in_phase * self._in_phase_shift  # role Limb4's phase towards Limb3's, crawling only
         if weights[active] == 1.0:
             # 4.-5. outside a cross-fade: one path per limb, theta = sense w t + offset - twist
-            for k, j, sense, offset in self._plans[orientation][active]:
+            if shift4 != 0.0 and (state.mode is _FORWARD or state.mode is _BACKWARD):
+                plan = [(k, j, sense, offset + shift4 if k == 2 else offset)
+                        for k, j, sense, offset in self._plans[orientation][active]]
+            else:
+                plan = self._plans[orientation][active]  # type: ignore[assignment]
+            for k, j, sense, offset in plan:
                 rho = radii[k]
                 if rho > 0.0:
                     theta = sense * angle + offset
                     bent.append((j, rho, math.cos(theta), math.sin(theta), theta))
         else:
             # 4. within a cross-fade: blend the modes' Cartesian targets, 5. rotate by -twist
-            contributing = [(w, self._paths[m]) for m, w in enumerate(weights) if w > 0.0]
+            contributing = [(w, self._paths[m], shift4 if m in self._crawl_indices else 0.0)
+                            for m, w in enumerate(weights) if w > 0.0]
             for k in range(3):
                 rho = radii[k]
                 if rho <= 0.0:
                     continue
                 x = y = 0.0
-                for w, mode_paths in contributing:
+                for w, mode_paths, shift in contributing:
                     path = mode_paths[k]
                     if path is not None:  # a mode that holds this limb straight adds 0
-                        t = path[0] * angle + path[1]
+                        t = path[0] * angle + path[1] + (shift if k == 2 else 0.0)
                         x += w * rho * math.cos(t)
                         y += w * rho * math.sin(t)
                 c_tw, s_tw = twist_cos[k + 1], twist_sin[k + 1]

@@ -56,9 +56,13 @@ class SteeringConfig(Section, frozen=True):
     """m per (rad per gait cycle). Trim for a commanded turn before any error: the commanded rate times the period
     times this (the inverse of the open-loop turn per cycle per metre of trim, docs/simulation.md)."""
     yaw_kp: Annotated[float, between(0.0, 10.0, "m/rad")] = 1.0
-    """m/rad. Proportional gain from the heading error (reference minus heading, cycle means) to the trim."""
+    """m/rad. Proportional gain from the heading error (reference minus heading, cycle means) to the trim: 17 mm of
+    trim per degree. High, because the simulated crawl hardly answers a trim of less than about 10 mm once it has
+    been turning (its yaw rate then carries a bias of a few tenths of a degree per second that depends on what it did
+    before), so a small heading error must already ask for a trim that it answers."""
     yaw_ki: Annotated[float, between(0.0, 10.0, "m/rad")] = 0.02
-    """m/rad per gait cycle. Integral gain: the trim grows by this times the heading error every period."""
+    """m/rad per gait cycle. Integral gain: the trim grows by this times the heading error every period (it takes up
+    the crawl's bias, so that the heading error, not only the rate's, goes to zero)."""
     heading_error_max: Annotated[float, between(0.0, 3.2, "rad", lo_open=True)] = math.radians(10.0)
     """rad. Largest heading error the loop carries: a robot that falls further behind (or ahead of) the reference
     drags it along, so after a saturated stretch it turns at the commanded rate again instead of catching up."""
@@ -70,6 +74,9 @@ class SteeringConfig(Section, frozen=True):
     """m s/rad. Its bend per rad/s of roll rate (damping)."""
     roll_reach: Annotated[float, between(0.0, 0.12, "m")] = 0.10
     """m. Largest sideways bend of Limb1's tip."""
+    roll_limit: Annotated[float, between(0.0, 1.6, "rad")] = math.radians(8.0)
+    """rad. A crawl that rolls past this is switched to in-phase rear limbs (GaitCommand.in_phase, over one period)
+    until it stops (the paper's crawl rolls about 24 degrees each way; 0: never switch)."""
     max_age: Annotated[float, between(0.0, 10.0, "s", lo_open=True)] = 0.1
     """s. An IMU sample older than this (edge clock) switches the controllers to open loop until a fresh one."""
 
@@ -231,14 +238,20 @@ class YawRateController:
 
 
 class RollStabiliser:
-    """Limb1 bends against the measured roll (see the module docstring)."""
+    """Roll stabilisation (see the module docstring): Limb1 bends against the measured roll, and a crawl that rolls
+    past ``roll_limit`` is switched to in-phase rear limbs until it stops."""
 
-    def __init__(self, config: SteeringConfig) -> None:
+    def __init__(self, config: SteeringConfig, dead_zone: float = 0.01) -> None:
         self.config = config
+        self.dead_zone = dead_zone
         self.roll = 0.0
         """rad. Lean of the role Limb1's axis to the left of the heading (the Trial's roll), last sample."""
         self.roll_rate = 0.0
         self.bend = 0.0
+        self.in_phase = False
+        """True once the crawl rolled past ``roll_limit``: the rear limbs run in phase until the crawl stops."""
+        self.switches = 0
+        """How many times a crawl was switched to in-phase rear limbs."""
         self._last: tuple[float, float] | None = None
 
     def observe(self, sample: ImuSample, orientation: int) -> None:
@@ -254,14 +267,33 @@ class RollStabiliser:
         self._last = (sample.time, roll)
         self.roll = roll
 
-    def command(self, command: GaitCommand) -> GaitCommand:
+    def update(self, command: GaitCommand) -> bool:
+        """Latch (or release) the in-phase crawl for ``command``; True if it applies to it: the crawl rolled past
+        the limit and the stick is straight (the in-phase crawl hardly answers a radius difference, so a turn runs
+        the paper's crawl, docs/simulation.md "Closed loop")."""
+        c = self.config
+        if command.manoeuvre is not None or self._last is None or abs(command.sigma_y) <= self.dead_zone:
+            self.in_phase = False  # not crawling (eq. 10: rest or an in-place turn): the next crawl starts as the paper's
+        elif not self.in_phase and 0.0 < c.roll_limit < abs(self.roll):
+            self.in_phase = True
+            self.switches += 1
+        return self.in_phase and abs(command.sigma_x) <= self.dead_zone
+
+    def command(self, command: GaitCommand, applies: bool | None = None) -> GaitCommand:
+        """The command with Limb1's bend and, where it applies, the in-phase crawl. ``applies``: what :meth:`update`
+        said of the operator's stick this tick (the yaw controller may have rewritten ``command``'s)."""
+        if applies is None:
+            applies = self.update(command)
         if command.manoeuvre is not None or self._last is None:
             self.bend = 0.0
             return command
         c = self.config
         bend = -(c.roll_gain * self.roll + c.roll_rate_gain * self.roll_rate)
         self.bend = max(-c.roll_reach, min(c.roll_reach, bend))
-        return replace(command, roll_bend=self.bend)
+        if not applies:
+            return replace(command, roll_bend=self.bend)
+        cog = "off" if command.cog_shift == "auto" else command.cog_shift  # the in-phase crawl is faster without
+        return replace(command, roll_bend=self.bend, in_phase=1.0, cog_shift=cog)
 
 
 class Steering:
@@ -276,7 +308,7 @@ class Steering:
         self.config = config
         self.period = period
         self.yaw = YawRateController(config, dead_zone, sigma_max) if config.yaw_rate else None
-        self.roll = RollStabiliser(config) if config.roll else None
+        self.roll = RollStabiliser(config, dead_zone) if config.roll else None
         self.active: tuple[str, ...] = ()
         """The controllers that shaped the last command ("yaw_rate", "roll")."""
 
@@ -300,15 +332,19 @@ class Steering:
         active: list[str] = []
         if self.yaw is not None:
             self.yaw.observe(sample, orientation, self.period)  # the cycle windows stay full while switched off
+        if self.roll is not None:
+            self.roll.observe(sample, orientation)
+        in_phase = roll.update(command) if roll is not None else False  # decided on the operator's stick
+        if yaw is not None and in_phase:
+            yaw.reset()  # the straight in-phase crawl: a trim would only disturb it (it hardly steers)
+            yaw = None
         if yaw is not None:
             out = yaw.command(command, dt, self.period)
             if out is not command:
                 active.append("yaw_rate")
             command = out
-        if self.roll is not None:
-            self.roll.observe(sample, orientation)
         if roll is not None:
-            out = roll.command(command)
+            out = roll.command(command, in_phase)
             if out is not command:
                 active.append("roll")
             command = out

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from common.config import ConfigError, RobotConfig
+from common.config import ConfigError, GaitConfig, RobotConfig
 from common.gait import GaitCommand, GaitCore, GaitMode
 from robot_edge.imu.base import ImuSample, make_sample
 from robot_edge.steering import RollStabiliser, Steering, SteeringConfig, YawRateController
@@ -117,6 +118,35 @@ def test_roll_stabiliser_bends_limb1_towards_the_low_side() -> None:
     assert out.roll_bend < 0.0 and out.roll_bend >= -0.10  # leaning left: bend right, within the reach
 
 
+def test_roll_stabiliser_switches_a_rolling_crawl_to_in_phase_rear_limbs_until_it_stops() -> None:
+    r = RollStabiliser(SteeringConfig(roll=True, roll_limit=math.radians(8.0)), DZ)
+    crawl = GaitCommand(sigma_y=0.12)
+    r.observe(_roll_sample(0.0, math.radians(5.0)), 0)
+    assert r.command(crawl).in_phase == 0.0  # below the limit: the paper's crawl
+    r.observe(_roll_sample(0.02, math.radians(-9.0)), 0)  # either side
+    out = r.command(crawl)
+    assert out.in_phase == 1.0 and out.cog_shift == "off" and r.switches == 1
+    r.observe(_roll_sample(0.04, 0.0), 0)
+    assert r.command(crawl).in_phase == 1.0  # it stays in phase while the crawl lasts, however little it rolls
+    assert r.command(replace(crawl, cog_shift="on")).cog_shift == "on"  # the operator's own choice stands
+    assert r.command(GaitCommand()).in_phase == 0.0  # the crawl stopped ...
+    assert r.command(crawl).in_phase == 0.0 and r.switches == 1  # ... and the next one starts as the paper's
+    assert RollStabiliser(SteeringConfig(roll=True, roll_limit=0.0), DZ).command(crawl) is not None
+
+
+def test_the_in_phase_crawl_runs_only_with_the_stick_straight_and_suspends_the_yaw_trim() -> None:
+    s = Steering(SteeringConfig(yaw_rate=True, roll=True), DZ, SMAX, PERIOD)
+    straight, turning = GaitCommand(sigma_y=0.12), GaitCommand(sigma_x=SMAX, sigma_y=0.12)
+    t = 0.0
+    for _ in range(round(3 * PERIOD / DT)):  # a crawl that rolls 15 degrees: past the limit
+        t += DT
+        out = s.command(turning, _roll_sample(t, math.radians(15.0)), 0.0, DT, 0)
+    # turning: the yaw controller's straight, trimmed crawl, the paper's phases (the in-phase crawl hardly steers)
+    assert s.active == ("yaw_rate", "roll") and out.in_phase == 0.0 and out.turn_trim != 0.0
+    out = s.command(straight, _roll_sample(t + DT, math.radians(15.0)), 0.0, DT, 0)
+    assert s.active == ("roll",) and out.in_phase == 1.0 and out.turn_trim == 0.0
+
+
 def test_steering_is_open_loop_without_a_fresh_sample() -> None:
     s = Steering(SteeringConfig(yaw_rate=True, roll=True), DZ, SMAX, PERIOD)
     assert s.configured == ("yaw_rate", "roll")
@@ -174,6 +204,28 @@ def test_roll_bend_bends_limb1_sideways_and_adds_to_the_cog_shift() -> None:
     assert 0.0 < both.theta[0] < math.pi / 2  # forward (CoG shift) and to the left
     _, rest = _settle(core, GaitCommand(roll_bend=0.03))
     assert rest.at_rest
+
+
+def test_in_phase_moves_limb4_onto_limb3_s_mirror_image_over_half_a_period_while_crawling() -> None:
+    core = GaitCore(ROBOT)
+    # the reference: a gait with Limb4's phase on Limb3's (each other's mirror image at every instant)
+    mirrored = GaitCore(RobotConfig(gait=GaitConfig(limb4_phase=ROBOT.gait.limb3_phase)))
+    crawl = GaitCommand(sigma_y=0.12, cog_shift="off")
+    state, out = _settle(core, crawl)
+    ref_state, reference = _settle(mirrored, crawl)
+    assert out.theta[3] != pytest.approx(reference.theta[3], abs=0.1)  # half a cycle apart from Limb3
+    state, out = core.step(state, replace(crawl, in_phase=1.0), DT)
+    ref_state, reference = mirrored.step(ref_state, crawl, DT)
+    assert state.in_phase == pytest.approx(2 * DT / ROBOT.gait.period)  # slewed
+    for _ in range(round(0.5 * ROBOT.gait.period / DT)):
+        state, out = core.step(state, replace(crawl, in_phase=1.0), DT)
+        ref_state, reference = mirrored.step(ref_state, crawl, DT)
+    assert state.in_phase == 1.0
+    assert out.phi == pytest.approx(reference.phi) and out.theta == pytest.approx(reference.theta)
+    _, turning = _settle(core, GaitCommand(sigma_x=0.1, in_phase=1.0))
+    assert turning.mode is GaitMode.TURN_RIGHT
+    with pytest.raises(ValueError, match="in_phase"):
+        GaitCommand(sigma_y=0.1, in_phase=1.5)
 
 
 @pytest.mark.parametrize("field", ["turn_trim", "roll_bend"])

@@ -135,6 +135,8 @@ class Trial:
     heading): the tilt a torque from the rear limbs' ground reactions would show (Sec. IV-D)."""
     max_roll: float = 0.0
     """rad. Largest lean of Limb1's axis to either side (in the vertical plane across the heading)."""
+    max_roll_after_warmup: float = 0.0
+    """rad. The same after the warm-up of the cycle means (the steady crawl)."""
     tipping_events: int = 0
     """Times the tilt rose above TIP_THRESHOLD_DEG (with 5 degrees of hysteresis)."""
     min_margin: float = math.inf
@@ -231,7 +233,8 @@ def run_gait(
     prev_heading = heading0
     unwrapped = 0.0
     tilts: list[float] = []
-    pitch = roll = 0.0
+    pitch = roll = roll_late = 0.0
+    late = sim.robot.gait.period if warmup is None else warmup
     margins: list[float] = []
     edges: list[tuple[float, float]] = []  # (margin, direction of the nearest edge's normal) while inside
     lifted = np.zeros(LIMB_COUNT)
@@ -265,6 +268,8 @@ def run_gait(
         across = -math.sin(now) * up[0] + math.cos(now) * up[1]
         pitch = max(pitch, abs(math.atan2(along, up[2])))
         roll = max(roll, abs(math.atan2(across, up[2])))
+        if (tick + 1) * dt >= late - 1e-9:
+            roll_late = max(roll_late, abs(math.atan2(across, up[2])))
         if not tipped and tilt > threshold:
             tipping += 1
             tipped = True
@@ -302,6 +307,7 @@ def run_gait(
         max_tilt=max(tilts) if tilts else 0.0,
         max_pitch=pitch,
         max_roll=roll,
+        max_roll_after_warmup=roll_late,
         mean_tilt=float(np.mean(tilts)) if tilts else 0.0,
         tipping_events=tipping,
         min_margin=min(margins) if margins else math.inf,
