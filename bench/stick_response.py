@@ -216,9 +216,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="5 x 5 sticks, start phases 0 and 0.5, nominal point")
     parser.add_argument("--grid", type=int, default=None, help="sticks per axis (default 9; --quick 5)")
     parser.add_argument("--phases", type=int, default=None, help="start phases, evenly spaced (default 4; quick 2)")
-    parser.add_argument("--spread", choices=("nominal", "corners", "corners-only"), default=None,
+    parser.add_argument("--spread", choices=("nominal", "corners", "corners-only", "slow-corner"), default=None,
                         help="nominal point only, nominal and the two corners of the spread (default; quick: "
-                             "nominal), or the two corners alone")
+                             "nominal), the two corners alone, or the slow corner (3 s) alone")
     parser.add_argument("--cycles", type=int, default=SECONDS_CYCLES, help="gait cycles per run (one is warm-up)")
     parser.add_argument("--half", action="store_true",
                         help="run sigma_x >= 0 only and fill the left half by the robot's mirror symmetry: (sx, sy) "
@@ -233,7 +233,7 @@ def main(argv: list[str] | None = None) -> int:
     n = args.grid or (5 if args.quick else 9)
     n_phases = args.phases or (2 if args.quick else 4)
     spread = args.spread or ("nominal" if args.quick else "corners")
-    configs = {"nominal": NOMINAL, "corners": SPREAD, "corners-only": SPREAD[1:]}[spread]
+    configs = {"nominal": NOMINAL, "corners": SPREAD, "corners-only": SPREAD[1:], "slow-corner": SPREAD[2:]}[spread]
     SECONDS_CYCLES = args.cycles
     if args.out is None:
         args.out = ROOT / "docs" / "img" / ("stick_response_quick.png" if args.quick else "stick_response.png")

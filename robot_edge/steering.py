@@ -15,11 +15,15 @@ had when the stick came straight. The body yaws back and forth by about 13 degre
 controller looks only at whole cycles: heading and reference are compared as their means over the last gait
 period. In-place turns (stick on the x axis) and manoeuvres pass through unchanged.
 
-Roll stabilisation (:class:`RollStabiliser`). The crawl rolls the body about 24 degrees each way every cycle (the
-nearly vertical tip circles against the tripod, docs/simulation.md). Limb1, the body limb on top, bends against the
-measured roll: ``GaitCommand.roll_bend = -(roll_gain * roll + roll_rate_gain * roll rate)``, towards the high side
-(a roll to the left, left side low, bends it right), limited to ``roll_reach``, which moves its mass (and the
-camera's) back over the support.
+Roll stabilisation (:class:`RollStabiliser`). The crawl rolls the body about 24 degrees each way every cycle: the
+rear limbs run half a cycle apart and lift it on the left, then on the right (docs/simulation.md "Closed loop").
+Once a crawl rolls past ``roll_limit`` the straight crawl switches to in-phase rear limbs (``GaitCommand.in_phase``:
+role Limb4's phase onto Limb3's, each the other's mirror image, so the body pitches instead of rolling; the CoG shift
+off when it was "auto") until the crawl stops; a turning crawl keeps the paper's phases (the in-phase crawl hardly
+answers a radius difference), and so, while the in-phase crawl runs, the yaw controller's trim is suspended. Limb1,
+the body limb on top, also bends against the measured roll: ``GaitCommand.roll_bend = -(roll_gain * roll +
+roll_rate_gain * roll rate)``, towards the high side (a roll to the left, left side low, bends it right), limited to
+``roll_reach`` (alone it leaves the roll as it is: session 4's measurement).
 """
 
 from __future__ import annotations
@@ -273,7 +277,7 @@ class RollStabiliser:
         the paper's crawl, docs/simulation.md "Closed loop")."""
         c = self.config
         if command.manoeuvre is not None or self._last is None or abs(command.sigma_y) <= self.dead_zone:
-            self.in_phase = False  # not crawling (eq. 10: rest or an in-place turn): the next crawl starts as the paper's
+            self.in_phase = False  # not crawling (rest, an in-place turn): the next crawl starts as the paper's
         elif not self.in_phase and 0.0 < c.roll_limit < abs(self.roll):
             self.in_phase = True
             self.switches += 1

@@ -4,7 +4,6 @@ fresh IMU sample; the controllers' command goes to the gait core when they run. 
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any

@@ -90,8 +90,10 @@ class Imu(abc.ABC):
     """The driver's typed ``[imu]`` section (robot_edge/imu/config.py)."""
 
     def __init__(self, section: ImuSection | Mapping[str, Any], shared: dict[str, object]) -> None:
-        if not isinstance(section, self.CONFIG):
+        if isinstance(section, Mapping):
             section = decode(self.CONFIG, {**section, "driver": self.name}, where="imu")
+        elif not isinstance(section, self.CONFIG):
+            raise ImuError(f"imu {self.name}: configured by a {type(section).__name__}, not a {self.CONFIG.__name__}")
         self.config: ImuSection = section
         self.shared = shared
         self.connected = False
