@@ -106,3 +106,15 @@ def fake_clock_loop(driver_class: Any, **edge: Any) -> tuple[Any, Any, Any, Any]
     e = config.edge
     inbox = Inbox(RejectCounters(), SequenceGate(e.watchdog, e.max_intent_delay), 0.12)
     return config, driver, inbox, ControlLoop(config, driver, inbox)
+
+
+async def press(pilot: Any, *keys: str, settle: float = 0.02) -> None:
+    """Press ``keys`` in a Textual app under test through its public key path (``App.simulate_key``: the event a
+    terminal's key press becomes) and give the app ``settle`` s after each.
+
+    ``Pilot.press`` also waits, after each key, until the process looks idle (its CPU time nearly still), for up to
+    a second twice; a test that runs an edge in the same process (a 100 Hz control thread, a simulation) never
+    looks idle, so every key would cost two seconds. This helper leaves Textual's internals alone."""
+    for key in keys:
+        pilot.app.simulate_key(key)
+        await pilot.pause(settle)

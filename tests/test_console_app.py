@@ -19,6 +19,7 @@ from console.input.keyboard import KeyboardStick
 from console.link import LinkStatus, MapFrame, ZenohLink
 from console.screens import HelpScreen, RemapScreen
 from robot_edge.service import EdgeService
+from tests.support import press
 from tests.test_console_link import ROBOT, edge_config, free_port, link_settings
 
 pytestmark = pytest.mark.slow
@@ -38,7 +39,7 @@ async def hold(pilot, key: str, predicate: Callable[[], object], what: str, time
     """Hold ``key`` (the terminal auto-repeats it) until ``predicate()`` holds."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
-        await pilot.press(key)
+        await press(pilot, key)
         if predicate():
             return
         await pilot.pause(0.03)
@@ -46,13 +47,9 @@ async def hold(pilot, key: str, predicate: Callable[[], object], what: str, time
 
 
 @pytest.fixture
-def rig(monkeypatch: pytest.MonkeyPatch) -> Iterator[tuple[int, EdgeService]]:
-    # Pilot waits after each key until the process looks idle (CPU time < 1 ms per 20 ms, else up to 1 s).
-    # The edge's control thread in this process never lets it look idle, so every key press would cost
-    # 2 s; treat the process as idle after the minimum sleep instead (the app still processes each key).
-    import textual._wait
-
-    monkeypatch.setattr(textual._wait, "SLEEP_IDLE", 1.0)
+def rig() -> Iterator[tuple[int, EdgeService]]:
+    # Keys go through tests.support.press (App.simulate_key): Pilot.press would wait for a process that, with
+    # the edge's control thread in it, never looks idle.
     port = free_port()
     edge = EdgeService(edge_config(port))
     edge.start()
@@ -87,7 +84,7 @@ async def test_stick_keys_move_the_robots_commanded_rho(rig: tuple[int, EdgeServ
                    and s.gait.rho3 > 0.03, "the robot to crawl forward")
         assert app.last_status is not None and app.last_status.stick.sigma_y > 0
         assert "forward" in panel_text(app, "#stick")
-        await pilot.press("space")
+        await press(pilot, "space")
         await settle(pilot, lambda: (s := robot(app)) is not None and s.gait.rho3 == 0.0, "the robot to stop")
         await hold(pilot, "d", lambda: (s := robot(app)) is not None and s.gait.mode == "turn_right",
                    "an in-place right turn")
@@ -98,17 +95,17 @@ async def test_estop_latches_until_reset(rig: tuple[int, EdgeService]) -> None:
     app = live_app(port)
     async with app.run_test(size=(120, 40)) as pilot:
         await settle(pilot, lambda: holds(app), "control")
-        await pilot.press("e")
+        await press(pilot, "e")
         await settle(pilot, lambda: (s := robot(app)) is not None and s.safety.estop_latched, "the latch")
         await settle(pilot, lambda: "E-STOP LATCHED" in panel_text(app, "#robot"), "the e-stop shown")
         assert app.has_class("-estop")
         for _ in range(10):
-            await pilot.press("up")
+            await press(pilot, "up")
             await pilot.pause(0.03)
         await pilot.pause(0.3)
         state = robot(app)
         assert state is not None and state.safety.estop_latched and state.gait.rho3 == 0.0  # still latched
-        await pilot.press("r")
+        await press(pilot, "r")
         await settle(pilot, lambda: (s := robot(app)) is not None and not s.safety.estop_latched, "the reset")
         await settle(pilot, lambda: not app.has_class("-estop"), "the display to clear")
 
@@ -120,9 +117,9 @@ async def test_remap_changes_the_roles_shown(rig: tuple[int, EdgeService]) -> No
     async with app.run_test(size=(120, 40)) as pilot:
         await settle(pilot, lambda: holds(app), "control")
         assert "L1 body/top" in panel_text(app, "#pressures")
-        await pilot.press("m")
+        await press(pilot, "m")
         await settle(pilot, lambda: isinstance(app.screen, RemapScreen), "the remap screen")
-        await pilot.press("4", "2")
+        await press(pilot, "4", "2")
         await settle(pilot, lambda: (s := robot(app)) is not None and s.gait.orientation == target.index,
                      "the robot to remap")
         state = robot(app)
@@ -268,7 +265,7 @@ def test_snapshot_offline_estop_and_remap_suggestion(snap_compare) -> None:  # t
 def test_snapshot_help_screen(snap_compare) -> None:  # type: ignore[no-untyped-def]
     async def open_help(pilot) -> None:  # type: ignore[no-untyped-def]
         await drawn(pilot)
-        await pilot.press("question_mark")
+        await press(pilot, "question_mark")
         await pilot.pause()
         assert isinstance(pilot.app.screen, HelpScreen)
 
@@ -279,7 +276,7 @@ def test_snapshot_remap_screen(snap_compare) -> None:  # type: ignore[no-untyped
     state = scripted_state(suggested=orientation_for(4, 2).index)
     async def open_remap(pilot) -> None:  # type: ignore[no-untyped-def]
         await drawn(pilot)
-        await pilot.press("m")
+        await press(pilot, "m")
         await pilot.pause()
 
     assert snap_compare(frozen_app(ScriptedLink(state)), terminal_size=(120, 40), run_before=open_remap)
@@ -323,11 +320,11 @@ async def test_orientation_correction_manoeuvre_runs_and_space_stops_it(rig: tup
     app = live_app(port)
     async with app.run_test(size=(120, 40)) as pilot:
         await settle(pilot, lambda: holds(app), "control")
-        await pilot.press("o")
-        await pilot.press("r")  # correct right: the robot toppled to its left side (Fig. 8)
+        await press(pilot, "o")
+        await press(pilot, "r")  # correct right: the robot toppled to its left side (Fig. 8)
         await settle(pilot, lambda: (s := robot(app)) is not None and s.gait.mode == "correct_right",
                      "the correction manoeuvre")
         assert "manoeuvre correct_right" in panel_text(app, "#robot")
-        await pilot.press("space")
+        await press(pilot, "space")
         await settle(pilot, lambda: (s := robot(app)) is not None and s.gait.mode != "correct_right",
                      "the manoeuvre to stop")

@@ -241,9 +241,7 @@ def test_depth_hint_marker_positions_follow_the_map() -> None:
 # -- against a real edge with the simulated camera --------------------------------------------------------------
 @pytest.mark.slow
 @pytest.mark.sim
-async def test_live_feed_from_the_simulated_camera_then_the_camera_goes_away(monkeypatch, tmp_path) -> None:  # type: ignore[no-untyped-def]
-    import textual._wait
-
+async def test_live_feed_from_the_simulated_camera_then_the_camera_goes_away(tmp_path) -> None:  # type: ignore[no-untyped-def]
     from common.config import JoystickConfig
     from console.input.keyboard import KeyboardStick
     from console.link import ZenohLink
@@ -252,7 +250,6 @@ async def test_live_feed_from_the_simulated_camera_then_the_camera_goes_away(mon
     from tests.support import free_port
     from tests.test_console_link import link_settings
 
-    monkeypatch.setattr(textual._wait, "SLEEP_IDLE", 1.0)  # as in test_console_app: the edge never looks idle
     port = free_port()
     config = EdgeConfig.from_mapping({
         "robot_id": ROBOT,
