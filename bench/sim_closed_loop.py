@@ -44,7 +44,8 @@ from robot_edge.sim.locomotion import Trial, run_gait
 from robot_edge.sim.simulation import Simulation
 from robot_edge.steering import Steering, SteeringConfig
 
-SPREAD = {"nominal": ((2.0, 1.0, 1.0),), "corners": ((2.0, 1.0, 1.0), (1.5, 0.75, 1.25), (3.0, 1.25, 0.75))}
+SPREAD = {"nominal": ((2.0, 1.0, 1.0),), "corners": ((2.0, 1.0, 1.0), (1.5, 0.75, 1.25), (3.0, 1.25, 0.75)),
+          "slow-corner": ((3.0, 1.25, 0.75),)}
 """(period s, friction x, stiffness x) of the runs."""
 FULL = 0.12
 """Full stick (joystick.sigma_max)."""
