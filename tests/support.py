@@ -35,16 +35,25 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def loopback_peer_config(*, listen: int | None = None, connect: int | None = None) -> Any:
-    """A ``zenoh.Config`` for a peer on 127.0.0.1 (listening and/or connecting), scouting off."""
+def _loopback_endpoint(where: int | str) -> str:
+    """A port, or an endpoint that must already be ``tcp/127.0.0.1:<port>``: nothing leaves the machine."""
+    endpoint = f"tcp/127.0.0.1:{where}" if isinstance(where, int) else where
+    if not endpoint.startswith("tcp/127.0.0.1:"):
+        raise ValueError(f"{endpoint!r}: tests only listen and connect on tcp/127.0.0.1")
+    return endpoint
+
+
+def loopback_peer_config(*, listen: int | str | None = None, connect: int | str | None = None) -> Any:
+    """A ``zenoh.Config`` for a peer on 127.0.0.1 (listening and/or connecting), scouting off. ``listen`` and
+    ``connect`` are a port or an endpoint ``tcp/127.0.0.1:<port>``."""
     import zenoh
 
     conf = zenoh.Config()
     conf.insert_json5("mode", '"peer"')
     if listen is not None:
-        conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{listen}"]))
+        conf.insert_json5("listen/endpoints", json.dumps([_loopback_endpoint(listen)]))
     if connect is not None:
-        conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{connect}"]))
+        conf.insert_json5("connect/endpoints", json.dumps([_loopback_endpoint(connect)]))
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
     return conf

@@ -32,8 +32,9 @@ from recording import (
     RecordingSummary,
     read_recording,
 )
-from tests.support import wait_for, write_loopback_edge_config
-from tests.test_recording import free_port, loopback_config, map_payload, sim_pose_payload
+from tests.sessions import map_payload, sim_pose_payload
+from tests.support import free_port, wait_for, write_loopback_edge_config
+from tests.support import loopback_peer_config as loopback_config
 
 
 def _spy(put: Any, transport: Any, sent: list[bytes]) -> Any:

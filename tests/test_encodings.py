@@ -11,9 +11,9 @@ from typing import Any
 import pytest
 
 from common import keys
-from tests.support import wait_for
-from tests.test_recording import ROBOT, free_port, loopback_config, session_messages
-from tests.test_replay import record_timed
+from tests.sessions import ROBOT, record_timed, session_messages
+from tests.support import free_port, wait_for
+from tests.support import loopback_peer_config as loopback_config
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("common", "kit", "recording", "robot_edge", "console", "viewer", "tetra")

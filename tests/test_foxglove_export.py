@@ -13,8 +13,7 @@ import numpy as np
 import pytest
 
 from common import keys
-from tests.test_recording import ROBOT, session_messages
-from tests.test_replay import record_timed
+from tests.sessions import ROBOT, record_timed, session_messages
 from viewer.export import export_messages
 
 

@@ -19,10 +19,10 @@ from common.mapcodec import Nearest, decode_map, encode_map
 from console.contact_sheet import CAPTION, GAP, pair_frames, pick, write_contact_sheet
 from recording import KIND_IMAGE, KIND_IMAGE_HEADER, Recorder, read_recording
 from recording.replay import Replayer
+from tests.sessions import T0_NS
 from tests.support import wait_for
 from tests.test_image_feed import scene
 from tests.test_image_feed_console import camera_picture
-from tests.test_replay import T0_NS, network  # noqa: F401  (a fixture)
 
 ROBOT = "tetra1"
 
@@ -82,7 +82,7 @@ def test_images_are_recorded_byte_for_byte_with_their_header_as_json(tmp_path: P
 
 
 @pytest.mark.slow
-def test_replay_publishes_the_images_again(tmp_path: Path, network: tuple[Any, Any, Any]) -> None:  # noqa: F811
+def test_replay_publishes_the_images_again(tmp_path: Path, network: tuple[Any, Any, Any]) -> None:
     replay_session, _watcher, collector = network
     path = tmp_path / "run.mcap"
     messages = feed_messages()

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -13,49 +12,9 @@ import pytest
 from common import keys, protocol
 from recording import Recorder
 from recording.replay import Replayer, ReplayError, main
-from tests.support import wait_for
-from tests.test_recording import ROBOT, free_port, loopback_config, session_messages
-
-T0_NS = 1_797_000_000_000_000_000
-
-
-def record_timed(path: Path, messages: list[tuple[float, str, bytes]], **options: Any) -> None:
-    """Record with the messages' own times as log times (T0 + t), so pacing can be checked."""
-    recorder = Recorder(path, ROBOT, **options).open()
-    for t, key, payload in messages:
-        assert recorder.offer(key, payload, log_time=T0_NS + int(t * 1e9))
-    assert recorder.close()["error"] is None
-
-
-class Collector:
-    """A subscriber callback that keeps (key, payload, arrival time) and nothing else."""
-
-    def __init__(self) -> None:
-        self.items: list[tuple[str, bytes, float]] = []
-        self.lock = threading.Lock()
-
-    def __call__(self, sample: Any) -> None:
-        with self.lock:
-            self.items.append((str(sample.key_expr), sample.payload.to_bytes(), time.monotonic()))
-
-    def without(self, key: str) -> list[tuple[str, bytes]]:
-        with self.lock:
-            return [(k, p) for k, p, _ in self.items if k != key]
-
-
-@pytest.fixture()
-def network() -> Iterator[tuple[Any, Any, Collector]]:
-    """(replay session, watcher session, collector subscribed to every robot key on the watcher)."""
-    import zenoh
-
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    with zenoh.open(loopback_config(listen=endpoint)) as a, zenoh.open(loopback_config(connect=endpoint)) as b:
-        collector = Collector()
-        sub = b.declare_subscriber("tetra/**", collector)
-        probe = "tetra/probe/x"
-        assert wait_for(lambda: (a.put(probe, b"p"), any(k == probe for k, _, _ in collector.items))[1])
-        yield a, b, collector
-        sub.undeclare()
+from tests.sessions import ROBOT, T0_NS, Collector, record_timed, session_messages
+from tests.support import free_port, wait_for
+from tests.support import loopback_peer_config as loopback_config
 
 
 def test_replay_reproduces_the_message_sequence_at_the_recorded_pace(tmp_path: Path,

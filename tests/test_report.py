@@ -17,8 +17,7 @@ from scipy.integrate import quad
 from common import keys, protocol
 from console.report import FIGURES, _top_from, _yaw_from, load_run, main, summary_figures
 from recording import Recorder
-from tests.test_recording import ROBOT, session_messages
-from tests.test_replay import record_timed
+from tests.sessions import ROBOT, record_timed, session_messages
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
