@@ -22,7 +22,10 @@ part of the stick beyond the dead zone ``D`` is scaled by
 so the crawl radius (eq. 10: ``v - D`` on a straight stick) falls linearly from the stick's to ``creep_scale`` of it
 between the two distances, and to nothing at ``stop_distance_m``: the stick's forward part is then the dead zone,
 the gait core rests, or turns in place if the stick also has a turn (eq. 10 and Fig. 5: ``|sigma_y| <= D`` is the
-in-place turn), so turning away stays free. The creep keeps the robot moving up to the stop distance: a crawl
+in-place turn), so turning away stays free. Once stopped, the crawl stays stopped until the obstacle is
+``resume_margin_m`` beyond the stop distance (or gone): without that margin the gait's sway and the vision's
+centimetre scatter about the stop distance would start and stop a robot held at full stick over and over. The
+creep keeps the robot moving up to the stop distance: a crawl
 radius falling to nothing would make it approach the stop distance ever more slowly, and small sticks hardly
 propel the simulated robot at all (docs/simulation.md: 0.2 mm/s at stick 0.04, 4.6 mm/s at 0.068).
 A backward stick is never touched (the camera looks ahead only; backing away is what the operator should do).
@@ -78,6 +81,10 @@ class AssistConfig(Section, frozen=True):
     stop_distance_m: Annotated[float, between(0.0, 10.0, "m")] = 0.45
     """m. At or below this distance the forward crawl stops. Keep it above ``vision.obstacle_min_range_m`` (0.3 m)
     plus the distance the robot needs to stop (docs/benchmarks.md, "Speed guard")."""
+    resume_margin_m: Annotated[float, between(0.0, 1.0, "m")] = 0.05
+    """m. Once a guard has stopped the forward crawl, it stays stopped until the hazard is this much beyond its stop
+    distance (or is gone): the gait's sway and the vision's centimetre scatter must not make a stopped robot creep
+    on and stop again, over and over."""
     ledge_guard: bool = True
     """Stop the forward crawl short of a ledge (the floor ahead ends), unless the operator overrides it."""
     ledge_slow_m: Annotated[float, between(0.05, 10.0, "m")] = 0.8
@@ -180,6 +187,8 @@ class AssistGuard:
         self.engaged = config.engaged
         self.obstacle = _Track()
         self.ledge = _Track()
+        self._stopped: dict[str, bool] = {"obstacle": False, "ledge": False}
+        """Whether each guard stopped the forward crawl on its last word (the resume margin applies)."""
         self._seen_capture: float | None = None
         self._away_s = 0.0
         self._status = AssistStatus(engaged=config.engaged, action="none" if config.engaged else "off")
@@ -244,16 +253,20 @@ class AssistGuard:
                 reason = f"{_BLIND_TEXT[blind]}: forward limited to {100 * c.blind_scale:.0f} %"
         else:
             if obstacle_eff is not None:
-                s = ramp(obstacle_eff, c.stop_distance_m, c.slow_distance_m, c.creep_scale)
+                s = self._held_ramp("obstacle", obstacle_eff, c.stop_distance_m, c.slow_distance_m)
                 if s < scale:
                     scale, cause = s, "obstacle"
+            else:
+                self._stopped["obstacle"] = False
             if c.ledge_guard and ledge_eff is not None:
-                s = ramp(ledge_eff, c.ledge_stop_m, c.ledge_slow_m, c.creep_scale)
+                s = self._held_ramp("ledge", ledge_eff, c.ledge_stop_m, c.ledge_slow_m)
                 if s < scale:
                     if intent.ledge_override:
                         action, reason = "override", f"ledge {ledge_m:.2f} m ahead: overridden by the operator"
                     else:
                         scale, cause = s, "ledge"
+            else:
+                self._stopped["ledge"] = False
             if cause is not None:
                 action = "stop" if scale == 0.0 else "slow"
                 where = obstacle_m if cause == "obstacle" else ledge_m
@@ -270,6 +283,15 @@ class AssistGuard:
         if not forward or scale >= 1.0:
             return command
         return replace(command, sigma_y=dz + (sy - dz) * scale if scale > 0.0 else 0.0)
+
+    def _held_ramp(self, guard: str, distance: float, stop: float, slow: float) -> float:
+        """:func:`ramp` with the resume margin: 0 while a stopped guard's hazard is within ``stop`` plus the
+        margin, so a stopped crawl does not start again at a centimetre's change."""
+        s = ramp(distance, stop, slow, self.config.creep_scale)
+        if self._stopped[guard] and distance <= stop + self.config.resume_margin_m:
+            s = 0.0
+        self._stopped[guard] = s == 0.0
+        return s
 
     def take_notice(self) -> str | None:
         """An operator notice when a guard started to stop or limit the forward crawl (once per change), or None."""

@@ -128,6 +128,21 @@ def test_forward_crawl_stops_at_the_stop_distance_and_the_state_says_why(distanc
     assert status.reason is not None and "stopped" in status.reason
 
 
+def test_a_stopped_crawl_stays_stopped_while_the_obstacle_scatters_about_the_stop_distance() -> None:
+    """The vision's distance scatters by a centimetre or two and the gait sways the camera: a robot stopped at full
+    stick must not creep on each time a map puts the obstacle just beyond the stop distance (the resume margin)."""
+    rig = Rig()
+    rig.drive(SETTLE, see=floor(ahead_m=0.7), sigma_y=0.12)
+    assert rig.drive(50, see=floor(ahead_m=0.44), sigma_y=0.12).output.mode.value == "rest"
+    margin = rig.config.resume_margin_m
+    for distance in (0.46, 0.45 + margin / 2, 0.45 + margin - 1e-3, 0.452):
+        report = rig.drive(20, see=floor(ahead_m=distance), sigma_y=0.12)
+        assert report.output.rho3 == 0.0 and rig.state().action == "stop", distance
+    # clearly beyond the margin (the operator backed away, or the obstacle moved): the crawl resumes, slowly
+    report = rig.drive(SETTLE, see=floor(ahead_m=0.45 + margin + 0.05), sigma_y=0.12)
+    assert report.output.rho3 > 0.0 and rig.state().action == "slow"
+
+
 def test_an_obstacle_outside_the_corridor_does_not_slow_the_robot() -> None:
     rig = Rig()
     report = rig.drive(SETTLE, see=floor(side_m=0.35), sigma_y=0.1)
