@@ -7,9 +7,15 @@ from collections.abc import Iterator
 from typing import Any
 
 import pytest
+from hypothesis import settings
 
 from tests.sessions import Collector
 from tests.support import free_port, loopback_peer_config, wait_for
+
+# No timing thresholds in the suite (the machines are shared and noisy): hypothesis's per-example deadline is one,
+# and it failed a pure-arithmetic property under load. Every property test runs without it.
+settings.register_profile("tetra", deadline=None)
+settings.load_profile("tetra")
 
 
 @pytest.fixture()
