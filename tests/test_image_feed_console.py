@@ -281,6 +281,12 @@ async def test_live_feed_from_the_simulated_camera_then_the_camera_goes_away(tmp
             await settle(pilot, lambda: app.camera.stale, "the stale mark", timeout=20.0)
             await settle(pilot, lambda: "camera disconnected" in str(app.camera.info.render()), "the reason")
             assert app.camera.info.has_class("-stale")
+            # cleanly, on the edge: the feed sends nothing more, with no error, and the vision worker still runs
+            sent = feed.status()["sent"]
+            await pilot.pause(1.5)
+            status = feed.status()
+            assert status["sent"] == sent and status["errors"] == 0, status
+            assert edge.vision is not None and edge.vision.status()["running"]
     finally:
         edge.stop()
 
