@@ -34,6 +34,7 @@ import socket
 import statistics
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -228,6 +229,8 @@ def web(port: int, seconds: float, size: tuple[int, int], screenshot: str | None
         for line in server.stdout:
             if "open http" in line:
                 break
+        log: list[str] = []  # the server's log from here on, read so that a full pipe never stops it
+        threading.Thread(target=lambda: log.extend(server.stdout or ()), daemon=True).start()
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=shutil.which("chromium"), args=["--no-sandbox"])
             page = browser.new_page(viewport={"width": 1200, "height": 800})
@@ -258,6 +261,8 @@ def web(port: int, seconds: float, size: tuple[int, int], screenshot: str | None
                 if (d := drawn()) is not None:
                     samples.append(d)
             cpu, wall = tree_cpu(server.pid) - cpu0, time.monotonic() - wall0
+            if server.poll() is not None:
+                raise SystemExit(f"the web server exited during the run:\n{''.join(log[-40:])}")
             cols, rows = screen.columns, screen.lines
             if screenshot:
                 page.screenshot(path=screenshot)

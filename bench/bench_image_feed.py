@@ -319,8 +319,12 @@ def bench_console(frames: list[np.ndarray], seconds: float, rate: float, size: t
     for with_images in (False, True, False, True):
         share, n_maps, n_images = asyncio.run(run(with_images))
         label = "camera + depth, side by side" if with_images else "depth only (baseline)      "
+        # a console the machine starves draws fewer than offered: the CPU per drawn map (and its image) says
+        # what the full rate would take (15 of each a second), which a busy machine moves less
+        per = 10 * share * seconds / max(1, max(n_maps, n_images))  # ms of CPU per drawn map (+ image)
         print(f"  {label}: {share:5.1f} % of a core; drawn {n_maps / seconds:4.1f} maps/s, "
-              f"{n_images / seconds:4.1f} images/s")  # fmt: skip
+              f"{n_images / seconds:4.1f} images/s; {per:5.1f} ms per drawn frame -> {per * rate / 10:5.1f} % "
+              f"at {rate:g}/s")  # fmt: skip
 
 
 # -- adaptation on a modelled thin link -------------------------------------------------------------------------
