@@ -396,9 +396,10 @@ class ControlLoop:
 
         if self.lease.holder != self._protected:
             # Keep the holder's sequence track safe from eviction by a flood of other console ids (an
-            # evicted track would let a replayed old intent of the holder through once).
+            # evicted track would let a replayed old intent of the holder through once), and its reset flag.
             self._protected = self.lease.holder
             self.inbox.gate.protect(self.lease.holder)
+            self.estop.protect(self.lease.holder)  # and its held reset, which must not turn into a press
         gone = self.lease.expire(now)
         if gone is not None:
             self.notice = f"console {gone} silent for {self.settings.lease_timeout:g} s: lease released"

@@ -170,6 +170,13 @@ class EStopLatch:
     fault: bool = False
     """True when the edge latched it because of a driver fault (state "fault")."""
     _last_reset: dict[str, bool] = field(default_factory=dict)
+    """The consoles whose newest ``reset`` flag was true (false is the default: not stored), oldest first."""
+    _protected: str | None = None
+
+    def protect(self, console_id: str | None) -> None:
+        """Never forget this console's held reset (the lease holder's), whatever a flood of other ids does:
+        a forgotten held reset would count as a new press on its next intent."""
+        self._protected = console_id
 
     def engage(self, source: str, *, fault: bool = False) -> None:
         """Latch (idempotent; the first source is kept, a fault is always recorded)."""
@@ -183,9 +190,14 @@ class EStopLatch:
         ``pressed``: any intent since the last tick had reset true; ``latest``: the newest one's flag.
         """
         before = self._last_reset.pop(console_id, False)
-        self._last_reset[console_id] = latest
-        if len(self._last_reset) > MAX_CONSOLES:
-            self._last_reset.pop(next(iter(self._last_reset)))
+        if latest:
+            self._last_reset[console_id] = True
+        while len(self._last_reset) > MAX_CONSOLES:
+            oldest = next(iter(self._last_reset))
+            if oldest == self._protected:
+                self._last_reset[oldest] = self._last_reset.pop(oldest)  # to the back: the next one goes
+                oldest = next(iter(self._last_reset))
+            del self._last_reset[oldest]
         return pressed and not before
 
     def try_reset(self, *, holder: bool, estop_pressed: bool, stick_centred: bool, driver_ok: bool) -> str | None:

@@ -472,3 +472,35 @@ def test_the_imus_vertical_reaches_the_vision_only_while_fresh() -> None:
         assert rig.loop.shapes.at(report.now).up is not None
         report = rig.tick()
     assert rig.loop.shapes.at(report.now).up is None  # stale: no longer used
+
+
+def test_rest_is_reported_only_once_the_written_pressures_are_at_rest() -> None:
+    """Under a slow slew limit the gait core reaches rest before the regulators do: the state stays
+    "stopping" until the pressures written are the rest pressures (mutation: PressureFilter.at's tolerance
+    raised to a bar, which reported rest while the PMAs were still well away from it)."""
+    rig = Rig(watchdog=0.1, slew_rate=0.5)
+    rig.drive(300, control="take", sigma_y=0.12)
+    assert float(np.abs(rig.loop.commanded - REST).max()) > 0.2  # well away from rest
+    reports = [rig.tick() for _ in range(800)]
+    gait_at_rest = [r.output.mode.value == "rest" and r.output.rho3 == 0.0 and r.output.rho4 == 0.0 for r in reports]
+    written_at_rest = [bool(np.allclose(r.commanded, REST, rtol=0.0, atol=1e-9)) for r in reports]
+    assert any(g and not w for g, w in zip(gait_at_rest, written_at_rest, strict=True))  # the slew lags
+    # (a tick judges by what the previous tick wrote: the state says rest one tick after the write gets there)
+    expected = [False] + [g and w for g, w in zip(gait_at_rest[1:], written_at_rest[:-1], strict=True)]
+    assert [r.safety == "rest" for r in reports] == expected
+    assert reports[-1].safety == "rest"
+
+
+def test_a_driver_fault_once_reset_leaves_no_fault_behind() -> None:
+    """After a reset of a driver fault, a console's later e-stop is reported as an e-stop, not a fault
+    (mutation: the reset leaving the fault flag set)."""
+    rig = Rig()
+    rig.drive(20, control="take", sigma_y=0.1)
+    rig.driver.fail = True
+    rig.drive(2)
+    rig.driver.fail = False
+    rig.drive(2)
+    rig.drive(1, reset=True)
+    assert not rig.loop.estop.latched and rig.loop.safety_state == "running"
+    rig.drive(1, estop=True)
+    assert rig.loop.safety_state == "estop" and not rig.loop.estop.fault

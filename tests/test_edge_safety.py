@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from common.protocol import Intent, Reason
 from robot_edge.lease import ControlLease
 from robot_edge.pacing import Pacer
-from robot_edge.safety import EStopLatch, PressureFilter, RejectCounters, SequenceGate
+from robot_edge.safety import MAX_CONSOLES, EStopLatch, PressureFilter, RejectCounters, SequenceGate
 
 
 def intent(seq: int, *, epoch: int = 1, sent: float | None = None, console: str = "op1") -> Intent:
@@ -66,6 +66,18 @@ def test_gate_memory_is_bounded_and_the_holder_is_never_evicted() -> None:
     assert gate.admit(intent(3, console="holder"), 0.0) == Reason.OUT_OF_ORDER  # a replay is still caught
 
 
+def test_a_token_lost_by_a_console_never_heard_from_still_reaches_the_loop() -> None:
+    """A console may hold a token and vanish before its first intent: the gate has no track to forget, and the
+    loss must still be queued for the loop (mutation: ``forget`` raising KeyError for an unknown id)."""
+    from robot_edge.control_loop import Inbox, LivenessEvent
+
+    gate = SequenceGate(epoch_grace=0.3, max_delay=0.0)
+    inbox = Inbox(RejectCounters(), gate, 0.12)
+    inbox.liveliness("ghost", False, 1.5)
+    assert inbox.take() == ([], [LivenessEvent("ghost", False, 1.5)])
+    assert gate.admit(intent(0, console="ghost"), 1.6) is None
+
+
 def test_reject_counters_have_every_reason() -> None:
     counters = RejectCounters()
     counters.count(Reason.STALE, 3)
@@ -95,6 +107,42 @@ def test_reset_needs_a_rising_edge() -> None:
     assert not latch.observe_reset("op1", pressed=True, latest=True)  # held down: no new edge
     assert not latch.observe_reset("op1", pressed=False, latest=False)
     assert latch.observe_reset("op1", pressed=True, latest=False)  # pressed and released within one tick
+
+
+def test_the_latch_remembers_the_held_resets_of_max_consoles_consoles() -> None:
+    """The reset tracker is bounded, but up to MAX_CONSOLES consoles holding reset down are all remembered: none
+    of them gets a new press out of a held button (mutation: the bound one smaller)."""
+    latch = EStopLatch()
+    consoles = [f"c{i}" for i in range(MAX_CONSOLES)]
+    for c in consoles:
+        assert latch.observe_reset(c, pressed=True, latest=True)
+    for c in consoles:
+        assert not latch.observe_reset(c, pressed=True, latest=True), c
+
+
+def test_the_holders_held_reset_survives_a_flood_of_other_consoles_holding_theirs() -> None:
+    """A flood of other ids must not push the protected console (the lease holder) out of the tracker: its held
+    reset would become a press on its next intent and clear a new e-stop."""
+    latch = EStopLatch()
+    latch.protect("holder")
+    assert latch.observe_reset("holder", pressed=True, latest=True)
+    for i in range(5 * MAX_CONSOLES):
+        latch.observe_reset(f"flood{i}", pressed=True, latest=True)
+    assert not latch.observe_reset("holder", pressed=True, latest=True)
+    assert len(latch._last_reset) <= MAX_CONSOLES
+    # a released button is simply not remembered: it is the default
+    assert not latch.observe_reset("holder", pressed=False, latest=False)
+    assert latch.observe_reset("holder", pressed=True, latest=True)
+
+
+def test_a_reset_clears_the_fault_flag_with_the_latch() -> None:
+    """After a driver fault is reset, a later e-stop from a console is an e-stop, not a fault."""
+    latch = EStopLatch()
+    latch.engage("edge", fault=True)
+    assert latch.try_reset(holder=True, estop_pressed=False, stick_centred=True, driver_ok=True) is None
+    assert (latch.latched, latch.source, latch.fault) == (False, None, False)
+    latch.engage("op1")
+    assert latch.latched and latch.source == "op1" and not latch.fault
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -129,6 +177,23 @@ def test_filter_reaches_target_in_the_expected_number_of_steps() -> None:
     assert np.array_equal(f.step(np.zeros(12), 0.01, 0.0), np.zeros(12))  # rate 0: no limit
 
 
+def test_filter_at_compares_every_pressure_and_refuses_a_wrong_length() -> None:
+    f = PressureFilter(0.0, 3.0, np.full(12, 0.5))
+    assert f.at([0.5] * 12)
+    assert not f.at([0.5] * 11 + [0.5 + 1e-6])  # a micro-bar off on one PMA: not there yet
+    assert not f.at([0.4] * 12)
+    with pytest.raises(ValueError):
+        f.at([0.5] * 11)  # a programming error, never silently "at rest" on the first 11
+
+
+def test_filter_reset_to_takes_any_shape_clamps_and_updates_its_last_output() -> None:
+    f = PressureFilter(0.0, 3.0, np.zeros(12))
+    f.reset_to(np.array([[1.0, 5.0, -1.0]] * 4))  # (4, 3), per limb, out of range on two PMAs
+    assert f.last.shape == (12,) and np.array_equal(f.last, np.tile([1.0, 3.0, 0.0], 4))
+    assert f.at(np.tile([1.0, 3.0, 0.0], 4))
+    assert np.array_equal(f.step(np.full(12, 2.0), 0.01, 10.0), np.tile([1.1, 2.9, 0.1], 4))  # from there
+
+
 # ---------------------------------------------------------------------------------------------------
 # lease
 
@@ -143,6 +208,35 @@ def test_lease_one_holder_until_release_or_silence() -> None:
     assert lease.expire(1.95) == "a"
     assert lease.take("b", 2.0) and lease.holder == "b"
     assert not lease.release("a") and lease.release("b") and lease.holder is None
+
+
+def test_lease_a_holder_taking_again_is_heard_from() -> None:
+    """``take`` by the holder keeps the lease and counts as being heard from (the silence restarts)."""
+    lease = ControlLease(timeout=1.0)
+    assert lease.take("a", 0.0)
+    assert lease.take("a", 0.75) and lease.holder == "a" and lease.since == 0.0
+    assert lease.expire(1.5) is None and not lease.take("b", 1.5)
+    assert lease.expire(1.875) == "a"
+
+
+def test_lease_silence_of_exactly_the_timeout_is_not_yet_gone() -> None:
+    """The rule is "silent for more than ``timeout``", the same in ``is_free``, ``take`` and ``expire``."""
+    lease = ControlLease(timeout=0.5)
+    assert lease.take("a", 1.0)
+    assert not lease.is_free(1.5) and not lease.take("b", 1.5) and lease.expire(1.5) is None
+    assert lease.is_free(1.5 + 1e-9) and lease.take("b", 1.5 + 1e-9)
+
+
+def test_lease_counts_every_change_of_hands() -> None:
+    lease = ControlLease(timeout=1.0)
+    lease.take("a", 0.0)
+    lease.take("a", 0.1)  # already theirs: no change
+    assert not lease.take("b", 0.2)
+    assert lease.changes == 1
+    lease.release("a")
+    lease.take("b", 0.3)
+    lease.release("a")  # not the holder: no change
+    assert lease.changes == 3
 
 
 # ---------------------------------------------------------------------------------------------------

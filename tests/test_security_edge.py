@@ -223,3 +223,28 @@ def test_a_flood_of_console_ids_cannot_evict_the_holder_track_and_replay_its_old
     assert edge.raw(replayed, "op1") == Reason.OUT_OF_ORDER
     edge.tick()
     assert edge.loop.active is not None and edge.loop.active.sigma_y == 0.1  # the replay never drove
+
+
+def test_a_flood_of_console_ids_cannot_turn_the_holders_held_reset_into_a_new_press() -> None:
+    """A reset held down across a new e-stop does not clear it (a rising edge is needed). A flood of other
+    console ids in one tick must not make the edge forget that the holder's reset is held (found by mutation
+    testing: the reset tracker's bound evicted the holder's entry, and the held reset became a press)."""
+    edge = Edge(lease_timeout=5.0, watchdog=2.0)
+    edge.holder_drives("op1")
+    edge.send("op1", estop=True)
+    edge.tick()
+    edge.drive(2, "op1", reset=True)  # released the e-stop, reset pressed: cleared
+    assert not edge.loop.estop.latched
+    edge.send("viewer1", estop=True)  # a new e-stop while op1 still holds reset down
+    edge.send("op1", reset=True)
+    edge.tick()
+    assert edge.loop.estop.latched
+    for i in range(100):
+        edge.send(f"flood{i}", reset=True)  # each holding its own reset down
+    edge.send("op1", reset=True)
+    edge.tick()
+    edge.drive(3, "op1", reset=True)  # still held: no new press
+    assert edge.loop.estop.latched
+    edge.drive(1, "op1", reset=False)
+    edge.drive(1, "op1", reset=True)  # a real new press clears it
+    assert not edge.loop.estop.latched
