@@ -15,8 +15,8 @@ from robot_edge.imu.base import ImuSample, make_sample
 from robot_edge.imu.config import SimImuConfig
 from robot_edge.service import EdgeBuilder, EdgeService, main
 from robot_edge.steering import Steering, SteeringConfig
+from tests.rigs import PERIOD, Rig
 from tests.support import free_port, wait_until, write_loopback_edge_config
-from tests.test_edge_control_loop import PERIOD, Rig
 
 
 class FakeReader:
