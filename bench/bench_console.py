@@ -193,19 +193,26 @@ async def cost(size: tuple[int, int], count: int = 200) -> dict[str, float]:
 
 def tree_cpu(pid: int) -> float:
     """s of CPU (user + system) used so far by ``pid`` and every live descendant (Linux /proc)."""
+    return tree(pid)[0]
+
+
+def tree(pid: int) -> tuple[float, int]:
+    """(s of CPU used so far, number of live processes) of ``pid`` and its descendants (Linux /proc)."""
     tick = os.sysconf("SC_CLK_TCK")
     total = 0.0
+    alive = 0
     todo = [pid]
     while todo:
         p = todo.pop()
         try:
             fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
             total += (int(fields[11]) + int(fields[12])) / tick
+            alive += fields[0] != "Z"
             for task in Path(f"/proc/{p}/task").iterdir():
                 todo.extend(int(c) for c in (task / "children").read_text().split())
         except (OSError, IndexError, ValueError):
             continue
-    return total
+    return total, alive
 
 
 def web(port: int, seconds: float, size: tuple[int, int], screenshot: str | None = None) -> dict[str, float]:
@@ -260,9 +267,13 @@ def web(port: int, seconds: float, size: tuple[int, int], screenshot: str | None
                 page.wait_for_timeout(1000)
                 if (d := drawn()) is not None:
                     samples.append(d)
-            cpu, wall = tree_cpu(server.pid) - cpu0, time.monotonic() - wall0
-            if server.poll() is not None:
-                raise SystemExit(f"the web server exited during the run:\n{''.join(log[-40:])}")
+            (cpu, processes), wall = tree(server.pid), time.monotonic() - wall0
+            cpu -= cpu0
+            if server.poll() is not None or processes < 2:  # the server and the page's console (and its shell)
+                raise SystemExit(f"the web server or the page's console exited during the run ({processes} "
+                                 f"processes left):\n{''.join(log[-40:])}")
+            if cpu <= 0:
+                raise SystemExit(f"no CPU time counted for the server's processes ({processes}): not measured")
             cols, rows = screen.columns, screen.lines
             if screenshot:
                 page.screenshot(path=screenshot)
