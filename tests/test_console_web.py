@@ -72,11 +72,19 @@ def web_console() -> Iterator[tuple[EdgeService, str]]:
 
 
 def status_of(url: str) -> int:
-    try:
-        with urllib.request.urlopen(url, timeout=10) as response:
-            return int(response.status)
-    except urllib.error.HTTPError as exc:
-        return exc.code
+    """The HTTP status of ``url``. The server prints its URL from aiohttp's start-up hook, just before it listens:
+    a refused connection is retried (for 20 s at most: that bounds a failing run only)."""
+    end = time.monotonic() + 20
+    while True:
+        try:
+            with urllib.request.urlopen(url, timeout=10) as response:
+                return int(response.status)
+        except urllib.error.HTTPError as exc:
+            return exc.code
+        except urllib.error.URLError as exc:
+            if not isinstance(exc.reason, ConnectionRefusedError) or time.monotonic() > end:
+                raise
+            time.sleep(0.1)
 
 
 def test_the_console_in_a_browser_shows_the_robot_and_a_key_drives_it(web_console, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
