@@ -26,6 +26,7 @@ Sub-commands (each bounded; the runs' seeds are printed and kept in ``--json``):
     MUJOCO_GL=egl nice -n 10 .venv/bin/python bench/pilot_sim.py pilot --runs 20 --plot docs/img   # the full set
     MUJOCO_GL=egl nice -n 10 .venv/bin/python bench/pilot_sim.py guard
     MUJOCO_GL=egl nice -n 10 .venv/bin/python bench/pilot_sim.py carpet --runs 2 --seconds 120
+    .venv/bin/python bench/pilot_sim.py report runs1.json runs2.json --plot docs/img   # table and pictures again
 """
 
 from __future__ import annotations
@@ -71,7 +72,10 @@ OBSTACLES = ("obstacle1", "obstacle2", "obstacle3", "gap_left", "gap_right")
 GOALS = {"obstacle_course": (0.0, 2.1), "rough": (0.0, 1.2)}
 """world -> (heading deg, distance m) of the goal from the start pose."""
 LIMITS = {"obstacle_course": 480.0, "rough": 240.0}
-"""world -> s of simulated time a run may take."""
+"""world -> s of simulated time a pilot run may take."""
+SCRIPTED_LIMITS = {"obstacle_course": 240.0, "rough": 150.0}
+"""world -> s of the scripted track: the gap stops it within about 60 s (docs/simulation.md); 1.2 m straight
+ahead takes about 70 s at the median forward speed."""
 CONTROL_HZ = 50.0
 PILOT_HZ = 10.0
 CONSOLE = "pilot"
@@ -343,12 +347,13 @@ def run_scripted(world: str, seed: int) -> RunResult:
     result = RunResult(world, "scripted", seed, start, friction, stiffness, goal)
     topples = _Topples(detect_top_limb(rig.sim.pose().rotation))
     wall = time.perf_counter()
-    segments = scripted_track(world, LIMITS[world])
+    limit = SCRIPTED_LIMITS[world]
+    segments = scripted_track(world, limit)
     next_sample = rig.now
     try:
         for seconds, command in segments:
             for _ in range(round(seconds * CONTROL_HZ)):
-                if rig.now - rig.t0 >= LIMITS[world]:
+                if rig.now - rig.t0 >= limit:
                     break
                 rig.tick(command.sigma_x, command.sigma_y, 0)
                 if rig.now >= next_sample:
@@ -527,6 +532,19 @@ def cmd_carpet(args: argparse.Namespace) -> None:
             rig.close()
 
 
+def cmd_report(args: argparse.Namespace) -> None:
+    """The table and the pictures again from the JSON files of earlier runs (``pilot --json``)."""
+    results = []
+    for path in args.files:
+        for item in json.loads(Path(path).read_text()):
+            item["start"], item["goal"] = tuple(item["start"]), tuple(item["goal"])
+            item["path"] = [tuple(p) for p in item["path"]]
+            results.append(RunResult(**item))
+    summarise(results)
+    if args.plot:
+        plot(results, Path(args.plot))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="cmd", required=True)
@@ -548,9 +566,12 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--seed0", type=int, default=1)
     c.add_argument("--seconds", type=float, default=120.0)
     c.add_argument("--vision-hz", type=float, default=2.0)
+    r = sub.add_parser("report")
+    r.add_argument("files", nargs="+", help="JSON files written by pilot --json")
+    r.add_argument("--plot", default=None)
     args = parser.parse_args(argv)
     started = time.perf_counter()
-    {"pilot": cmd_pilot, "guard": cmd_guard, "carpet": cmd_carpet}[args.cmd](args)
+    {"pilot": cmd_pilot, "guard": cmd_guard, "carpet": cmd_carpet, "report": cmd_report}[args.cmd](args)
     print(f"\n# {time.perf_counter() - started:.0f} s wall, load average {os.getloadavg()[0]:.1f} at the end")
     print("reproduce: MUJOCO_GL=egl nice -n 10 .venv/bin/python bench/pilot_sim.py " + " ".join(argv or sys.argv[1:]))
     return 0
