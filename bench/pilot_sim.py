@@ -148,7 +148,9 @@ class Rig:
         self.sim = Simulation(self.robot, sim_config, threaded=False)
         self.sim.place(*start)
         # the map's age at the guard is at most one vision period: the timeout allows for the reduced rate
-        table = {"enabled": assist, "vision_timeout_s": 1.5 / vision_hz + 0.1, **(assist_table or {})}
+        table: dict[str, Any] = {"enabled": assist, **(assist_table or {})}
+        if assist:
+            table.setdefault("vision_timeout_s", 1.5 / vision_hz + 0.1)
         self.config = EdgeConfig.from_mapping({
             "edge": {"control_rate": CONTROL_HZ, "state_rate": 10.0, "watchdog": 0.5, "lease_timeout": 1.0,
                      "max_intent_delay": 0.0},
@@ -288,7 +290,9 @@ def run_pilot(world: str, seed: int, vision_hz: float) -> RunResult:
     pose0 = rig.pose()
     goal = goal_point(pose0, heading_deg, distance)
     result = RunResult(world, "pilot", seed, start, friction, stiffness, goal)
-    brain = PilotBrain(PlannerConfig(), goal, CONSOLE)
+    # the reduced vision rate: a map is up to one vision period old when the next comes (the pilot's default
+    # staleness limit, 1 s, assumes the camera's 15 Hz)
+    brain = PilotBrain(PlannerConfig(map_timeout_s=1.5 / vision_hz + 0.1), goal, CONSOLE)
     topples = _Topples(detect_top_limb(rig.sim.pose().rotation))
     wall = time.perf_counter()
     sx = sy = 0.0

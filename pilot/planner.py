@@ -8,9 +8,9 @@ distance, bearing and width of each, from the point below the camera), and what 
 1. **Memory.** The camera sees about 77 degrees ahead and nothing nearer than 0.3 m, so obstacles are kept in a
    world-frame memory of points: each obstacle's near face becomes ``FACE_POINTS`` points across its width at its
    distance and bearing, a ledge a row of points across the corridor. A remembered point inside the camera's view
-   (bearing within the field of view less a margin, range ``CLEAR_RANGE``) that the newest map no longer shows near
-   any obstacle is forgotten (a false detection, or something that moved); every point is forgotten after
-   ``memory_s``. A stop by the edge's speed guard adds a point straight ahead at the guard's distance.
+   (bearing within the field of view less a margin, range ``CLEAR_RANGE``) that ``FORGET_AFTER`` maps in a row no
+   longer show near any obstacle is forgotten (a false detection, or something that moved); every point is
+   forgotten after ``memory_s``. A stop by the edge's speed guard adds a point straight ahead at the guard's distance.
 2. **Polar histogram** (Borenstein and Koren's VFH, binary form). ``sectors`` directions around the robot; a point
    at range r blocks every direction within ``asin((robot_radius_m + clearance_m) / r)`` of its bearing (the
    obstacle grown by the robot's radius and a clearance), if nearer than ``look_m`` and not beyond the goal.
@@ -53,6 +53,9 @@ MATCH_M = 0.2
 """m. A remembered point this near to a newly seen obstacle's face is still there."""
 MEMORY_POINTS = 2000
 """Most points remembered (the oldest go first)."""
+FORGET_AFTER = 3
+"""In-view maps in a row that must miss a remembered point before it is forgotten (the vision misses a real object
+in a frame now and then, most often at the image's sides: docs/vision.md)."""
 
 
 class PlannerConfig(Section, frozen=True):
@@ -162,8 +165,8 @@ class Planner:
 
     config: PlannerConfig
     goal: tuple[float, float]
-    points: deque[tuple[float, float, float]] = field(default_factory=lambda: deque(maxlen=MEMORY_POINTS))
-    """(x, y, time seen) of remembered obstacle points, world frame."""
+    points: deque[tuple[float, float, float, int]] = field(default_factory=lambda: deque(maxlen=MEMORY_POINTS))
+    """(x, y, time seen, in-view maps in a row that missed it) of remembered obstacle points, world frame."""
     previous: float | None = None
     backoff_until: float | None = None
     _progress: _Progress | None = None
@@ -184,18 +187,22 @@ class Planner:
             faces.extend(self._face(pose, o.distance_m, o.bearing_rad, o.width_m))
         if header.ledge and math.isfinite(header.ledge_m):
             faces.extend(self._face(pose, header.ledge_m, 0.0, 0.7))
-        if self.points:  # forget points the camera sees again and finds free
-            kept: deque[tuple[float, float, float]] = deque(maxlen=MEMORY_POINTS)
-            for px, py, t in self.points:
+        if self.points:  # forget points the camera sees again and finds free, map after map
+            kept: deque[tuple[float, float, float, int]] = deque(maxlen=MEMORY_POINTS)
+            for px, py, t, misses in self.points:
                 dx, dy = px - pose.x, py - pose.y
                 r = math.hypot(dx, dy)
                 bearing = wrap(math.atan2(dy, dx) - pose.heading)
                 in_view = abs(bearing) < FOV_HALF and CLEAR_RANGE[0] <= r <= CLEAR_RANGE[1]
                 if in_view and not any(math.hypot(px - fx, py - fy) < MATCH_M for fx, fy in faces):
-                    continue
-                kept.append((px, py, t))
+                    misses += 1
+                    if misses >= FORGET_AFTER:
+                        continue
+                elif in_view:
+                    misses = 0
+                kept.append((px, py, t, misses))
             self.points = kept
-        self.points.extend((fx, fy, now) for fx, fy in faces)
+        self.points.extend((fx, fy, now, 0) for fx, fy in faces)
 
     @staticmethod
     def _face(pose: Pose, distance: float, bearing: float, width: float) -> list[tuple[float, float]]:
@@ -208,7 +215,7 @@ class Planner:
 
     def add_point_ahead(self, pose: Pose, distance: float, now: float) -> None:
         """Something stops the robot ``distance`` m straight ahead (the edge's speed guard)."""
-        self.points.extend((fx, fy, now) for fx, fy in self._face(pose, distance, 0.0, 0.3))
+        self.points.extend((fx, fy, now, 0) for fx, fy in self._face(pose, distance, 0.0, 0.3))
 
     # -- histogram ----------------------------------------------------------------------------------------
 

@@ -21,7 +21,7 @@ from console.link import ZenohLink
 from kit.zenoh import ConsoleZenohSettings
 from pilot.brain import PilotBrain, goal_point
 from pilot.main import PilotControls, PilotLink, PlannerStick, parse_goal, role_heading, run
-from pilot.planner import Planner, PlannerConfig, Pose, wrap
+from pilot.planner import FORGET_AFTER, Planner, PlannerConfig, Pose, wrap
 from robot_edge.config import EdgeConfig
 from robot_edge.service import EdgeService
 from tests.support import free_port, wait_until
@@ -95,8 +95,11 @@ def test_a_remembered_obstacle_out_of_view_still_blocks_and_one_seen_gone_is_for
     # turned 90 degrees left: the crate is out of view, the new map shows nothing; it is kept
     planner.observe(Pose(0.0, 0.0, math.pi / 2), header(seq=2), 1.0)
     assert planner.blocked(ORIGIN)[0]
-    # looking at it again, and the map shows nothing there: a false detection, forgotten
-    planner.observe(ORIGIN, header(seq=3), 2.0)
+    # looking at it again, and the maps show nothing there: kept while fewer than FORGET_AFTER in a row miss it
+    # (the vision misses a real object now and then), then forgotten as a false detection
+    for k in range(FORGET_AFTER):
+        assert planner.blocked(ORIGIN)[0], k
+        planner.observe(ORIGIN, header(seq=3 + k), 2.0 + k)
     assert not planner.blocked(ORIGIN).any()
 
 
