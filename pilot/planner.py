@@ -23,6 +23,7 @@ distance, bearing and width of each, from the point below the camera), and what 
 5. **Boxed in** (no free direction): an in-place turn (towards the goal's side), which also brings the obstacles
    behind into view. **Stuck** (no ``stuck_progress_m`` of progress over ``stuck_s`` while crawling forward, or
    the guard holding the crawl stopped that long): back off (backward crawl) for ``backoff_s``, then go on.
+   Progress is watched while crawling and turning alike (turning in place on one spot for ``stuck_s`` is stuck).
 6. **Goal** within ``goal_tolerance_m``: stop (zero stick) and report ``arrived``.
 
 Angles are radians, anticlockwise positive; the stick's x is positive to the right (a clockwise turn), so a turn
@@ -279,14 +280,16 @@ class Planner:
         direction = float(angles[free[int(np.argmin(cost))]])
         self.previous = direction
         error = wrap(direction - pose.heading)
-        if abs(error) > math.radians(c.turn_threshold_deg):
-            self._progress = None
-            self._guard_stop_since = None
-            return Decision(-math.copysign(c.stick, error), 0.0, "turn", direction, goal_distance, int(free.size))
-        # crawling forward: watch the progress
+        # progress is watched whatever the robot does: crawling and turning by turns on the same spot (a bump it
+        # cannot climb, the heading swinging across the turn threshold) is being stuck too
         if self._progress is None or math.hypot(pose.x - self._progress.x,
                                                 pose.y - self._progress.y) >= c.stuck_progress_m:
             self._progress = _Progress(now, pose.x, pose.y)
+        if abs(error) > math.radians(c.turn_threshold_deg):
+            self._guard_stop_since = None
+            if now - self._progress.since < c.stuck_s:
+                return Decision(-math.copysign(c.stick, error), 0.0, "turn", direction, goal_distance,
+                                int(free.size))  # fmt: skip
         if guard_stop:
             self._guard_stop_since = now if self._guard_stop_since is None else self._guard_stop_since
         else:

@@ -124,6 +124,17 @@ def test_no_progress_while_crawling_backs_off_then_goes_on() -> None:
     assert planner.backoffs == 1
 
 
+def test_crawling_and_turning_by_turns_without_progress_is_stuck_too() -> None:
+    config = CONFIG.replace(stuck_s=5.0)
+    planner = Planner(config, (2.0, 0.0))
+    t, activities = 0.0, set()
+    while (d := planner.step(Pose(0.0, 0.0, math.radians(25.0 if int(t) % 2 else 0.0)), t)).activity != "backing_off":
+        activities.add(d.activity)  # the heading swings across the turn threshold: crawl, turn, crawl ...
+        t += 0.1
+        assert t < 10.0
+    assert activities == {"crawl", "turn"} and t == pytest.approx(5.0, abs=0.11)
+
+
 def test_the_guard_stopping_the_crawl_puts_an_obstacle_ahead() -> None:
     planner = Planner(CONFIG, (2.0, 0.0))
     stop = AssistStatus(engaged=True, action="stop", cause="obstacle", scale=0.0, obstacle_m=0.45)
