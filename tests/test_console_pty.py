@@ -4,6 +4,7 @@ pressed as a terminal sends them, and the screen read through a VT emulator (tes
 from __future__ import annotations
 
 import sys
+import time
 
 import pytest
 
@@ -25,10 +26,15 @@ def test_the_demo_in_a_terminal_shows_the_robot_and_its_safety_state_and_says_wh
         text = term.wait_for("E-STOP LATCHED by", "watchdog", timeout=60)
         term.send("r")
         term.wait_for("e-stop off", timeout=60)
-        for _ in range(40):  # hold the up arrow: the terminal repeats it
-            term.send("\x1b[A")
-            term.pump(0.03)
-        term.wait_for("→ forward", timeout=60)
+        # hold the up arrow (the terminal repeats it) until the stick shows forward; the label goes when the key is
+        # let go, so it is looked for while held: a starved demo may need more than one hold to ramp the stick
+        seen, end = False, time.monotonic() + 60
+        while not seen and time.monotonic() < end:
+            for _ in range(40):
+                term.send("\x1b[A")
+                term.pump(0.03)
+                seen = seen or "→ forward" in term.text()
+        assert seen, term.text()
         term.resize(90, 25)
         term.wait_for("terminal too small: needs 100x30, have 90x25", "e-stop off", timeout=60)
         term.resize(100, 30)
