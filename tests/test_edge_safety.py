@@ -66,6 +66,97 @@ def test_gate_memory_is_bounded_and_the_holder_is_never_evicted() -> None:
     assert gate.admit(intent(3, console="holder"), 0.0) == Reason.OUT_OF_ORDER  # a replay is still caught
 
 
+def test_gate_remembers_max_consoles_consoles() -> None:
+    """The bound is MAX_CONSOLES tracks: with that many consoles a replay of any of them is still caught."""
+    gate = SequenceGate(epoch_grace=0.3, max_delay=0.0)
+    for i in range(MAX_CONSOLES):
+        assert gate.admit(intent(5, console=f"c{i}"), 0.0) is None
+    assert [gate.admit(intent(5, console=f"c{i}"), 0.0) for i in range(MAX_CONSOLES)] == [Reason.DUPLICATE] * 64
+
+
+def test_gate_max_delay_zero_disables_the_stale_check() -> None:
+    gate = SequenceGate(epoch_grace=0.3, max_delay=0.0)
+    assert gate.admit(intent(0, sent=0.0), 0.0) is None
+    assert gate.admit(intent(1, sent=0.02), 0.02) is None
+    assert gate.admit(intent(2, sent=0.04), 5.0) is None  # 5 s late: not judged
+
+
+def test_gate_boundaries_are_as_documented() -> None:
+    """Binary-exact times, so each rule is pinned on its edge: a new epoch after exactly the grace time is a
+    restart; stale means *more than* max_delay over the best delivery; an early stamp by exactly max_delay is
+    no step; two stamps exactly max_delay apart are consistent; the window keeps an entry exactly
+    DELAY_WINDOW old."""
+    gate = SequenceGate(epoch_grace=0.25, max_delay=0.0)
+    assert gate.admit(intent(5, epoch=1), 0.0) is None
+    assert gate.admit(intent(0, epoch=2), 0.25) is None  # silent for exactly the grace time
+    assert gate.admit(intent(0, epoch=3), 0.375) == Reason.OUT_OF_ORDER
+
+    def reference(gate: SequenceGate) -> None:  # two consistent stamps at offset 0: the best delivery
+        assert gate.admit(intent(0, sent=0.0), 0.0) is None
+        assert gate.admit(intent(1, sent=0.5), 0.5) is None
+
+    gate = SequenceGate(epoch_grace=0.25, max_delay=0.25)
+    reference(gate)
+    assert gate.admit(intent(2, sent=1.0), 1.25) is None  # exactly max_delay late: not stale
+    assert gate.admit(intent(3, sent=1.5), 1.875) == Reason.STALE  # more than max_delay late
+
+    gate = SequenceGate(epoch_grace=0.25, max_delay=0.25)
+    reference(gate)
+    assert gate.admit(intent(2, sent=1.25), 1.0) is None  # exactly max_delay early: a better minimum
+    assert gate.admit(intent(3, sent=1.5), 1.625) == Reason.STALE  # 0.375 over that new minimum
+
+    gate = SequenceGate(epoch_grace=0.25, max_delay=0.25)
+    assert gate.admit(intent(0, sent=0.0), 0.0) is None
+    assert gate.admit(intent(1, sent=0.5), 0.75) is None  # 0.25 from the first stamp: consistent, a reference
+    assert gate.admit(intent(2, sent=1.0), 1.625) == Reason.STALE  # 0.375 over it
+
+    gate = SequenceGate(epoch_grace=0.25, max_delay=0.25)
+    reference(gate)  # the reference entry was received at 0.5
+    assert gate.admit(intent(2, sent=10.125), 10.5) == Reason.STALE  # the entry of 0.5 is exactly 10 s old
+
+
+def test_gate_a_new_track_takes_its_reference_from_its_first_two_stamps() -> None:
+    gate = SequenceGate(epoch_grace=0.3, max_delay=0.1)
+    assert gate.admit(intent(0, sent=100.0), 0.0) is None
+    assert gate.admit(intent(1, sent=100.02), 0.02) is None  # consistent with the first: the reference
+    assert gate.admit(intent(2, sent=100.04), 0.54) == Reason.STALE  # 0.5 s late
+
+
+def test_gate_follows_a_console_clock_stepping_forward_once_two_stamps_confirm_it() -> None:
+    gate = SequenceGate(epoch_grace=0.3, max_delay=0.1)
+    for k in range(5):
+        assert gate.admit(intent(k, sent=0.02 * k), 0.02 * k) is None
+    # the console's clock steps 10 s forward: its stamps look 10 s early
+    assert gate.admit(intent(5, sent=10.1), 0.1) is None  # one stamp: admitted, not yet the reference
+    assert gate.admit(intent(6, sent=10.12), 0.12) is None  # confirmed: the new reference
+    assert gate.admit(intent(7, sent=10.14), 0.64) == Reason.STALE  # 0.5 s late by the new clock
+    assert gate.admit(intent(8, sent=10.16), 0.16 + 0.05) is None
+    assert gate.admit(intent(9, sent=0.18), 0.18) == Reason.STALE  # on the old clock: 10 s late now
+
+
+def test_gate_a_stale_intent_does_not_drop_an_unconfirmed_early_stamp() -> None:
+    gate = SequenceGate(epoch_grace=0.25, max_delay=0.25)
+    assert gate.admit(intent(0, sent=0.0), 0.0) is None
+    assert gate.admit(intent(1, sent=0.5), 0.5) is None  # reference: offset 0
+    assert gate.admit(intent(2, sent=2.0), 1.0) is None  # 1 s early: a candidate for a clock step
+    assert gate.admit(intent(3, sent=1.0), 1.5) == Reason.STALE  # 0.5 late on the old reference
+    assert gate.admit(intent(4, sent=3.0), 2.0) is None  # confirms the step: the new reference is -1
+    assert gate.admit(intent(5, sent=3.5), 3.0) == Reason.STALE  # 0.5 over the new reference
+
+
+def test_gate_a_slowly_growing_delay_is_caught_against_the_best_of_the_window() -> None:
+    """A queue that builds up a little more with every intent: each step is small, but once the delay
+    exceeds the best delivery of the window by max_delay the intents are stale."""
+    gate = SequenceGate(epoch_grace=0.3, max_delay=0.1)
+    results = []
+    for k in range(12):
+        sent = 0.05 * k
+        delay = max(0, k - 1) * 0.02  # 0, 0, 0.02, 0.04, ... 0.2
+        results.append(gate.admit(intent(k, sent=sent), sent + delay))
+    assert results[:7] == [None] * 7  # up to 0.1 s over the best
+    assert results[7:] == [Reason.STALE] * 5  # 0.12 s and more
+
+
 def test_a_token_lost_by_a_console_never_heard_from_still_reaches_the_loop() -> None:
     """A console may hold a token and vanish before its first intent: the gate has no track to forget, and the
     loss must still be queued for the loop (mutation: ``forget`` raising KeyError for an unknown id)."""
