@@ -134,6 +134,20 @@ def test_silent_holder_loses_the_lease_after_the_lease_timeout() -> None:
     assert 0.5 < rig.t - silent_since <= 0.5 + PERIOD + 1e-9  # on the first tick past the lease timeout
 
 
+def test_a_holder_silent_past_the_lease_timeout_must_take_control_again() -> None:
+    """Its later intents without ``take`` do not drive: the lease really was dropped."""
+    rig = Rig(watchdog=0.1, lease_timeout=0.5)
+    rig.drive(5, control="take")
+    for _ in range(100):  # 1 s: twice the lease timeout
+        rig.tick()
+    assert rig.loop.lease.holder is None
+    reports = rig.drive(30, sigma_y=0.12)
+    assert rig.loop.lease.holder is None and all(r.watchdog_tripped for r in reports)
+    assert rig.inbox.counters.snapshot()["not_holder"] == 30
+    rig.drive(5, control="take", sigma_y=0.12)
+    assert rig.loop.lease.holder == "op1" and not rig.loop.watchdog_tripped
+
+
 def test_failed_driver_write_is_a_fault_until_it_recovers_and_is_reset() -> None:
     rig = Rig()
     rig.drive(50, control="take", sigma_y=0.1)

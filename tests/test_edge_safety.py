@@ -277,6 +277,16 @@ def test_filter_at_compares_every_pressure_and_refuses_a_wrong_length() -> None:
         f.at([0.5] * 11)  # a programming error, never silently "at rest" on the first 11
 
 
+def test_filter_step_takes_any_shape_of_twelve_and_refuses_another_count() -> None:
+    f = PressureFilter(0.0, 3.0, np.zeros(12))
+    out = f.step(np.full((4, 3), 1.0), 0.01, 0.0)  # per limb
+    assert out.shape == (12,) and np.array_equal(out, np.ones(12))
+    for wrong in (np.ones(11), [1.0] * 13):
+        with pytest.raises(ValueError):
+            f.step(wrong, 0.01, 0.0)  # never a silent truncation that leaves a PMA uncommanded
+    assert np.array_equal(f.last, np.ones(12))
+
+
 def test_filter_reset_to_takes_any_shape_clamps_and_updates_its_last_output() -> None:
     f = PressureFilter(0.0, 3.0, np.zeros(12))
     f.reset_to(np.array([[1.0, 5.0, -1.0]] * 4))  # (4, 3), per limb, out of range on two PMAs
@@ -296,7 +306,9 @@ def test_lease_one_holder_until_release_or_silence() -> None:
     lease.touch("a", 0.9)
     assert not lease.take("b", 1.8)  # a was heard from at 0.9
     assert lease.expire(1.8) is None
-    assert lease.expire(1.95) == "a"
+    assert lease.expire(1.95) == "a" and lease.holder is None and lease.last_seen is None
+    lease.touch("a", 1.96)  # a late intent of the old holder does not make it the holder again
+    assert lease.holder is None
     assert lease.take("b", 2.0) and lease.holder == "b"
     assert not lease.release("a") and lease.release("b") and lease.holder is None
 
