@@ -433,14 +433,14 @@ def plot(results: list[RunResult], out_dir: Path) -> None:
             xs, ys = zip(*means, strict=True) if means else ((), ())
             colour = ("tab:blue" if r.success else "tab:red") if r.kind == "pilot" else "tab:orange"
             ax.plot(xs, ys, color=colour, lw=1.0, alpha=0.8, ls="-" if r.kind == "pilot" else "--")
-        gx, gy = rs[0].goal
-        ax.plot([gx], [gy], marker="*", ms=14, color="gold", mec="k")
+        for r in rs:  # each run's goal: its heading and distance from its own start pose
+            ax.plot([r.goal[0]], [r.goal[1]], marker="*", ms=11, color="gold", mec="k")
         ax.plot([], [], color="tab:blue", label="pilot, reached the goal")
         ax.plot([], [], color="tab:red", label="pilot, did not")
         ax.plot([], [], color="tab:orange", ls="--", label="scripted teleoperation track")
         ax.set_aspect("equal")
         ax.set_xlim(-0.4, 2.5) if world == "obstacle_course" else ax.set_xlim(-0.4, 1.6)
-        ax.set_ylim(-1.3, 1.3) if world == "obstacle_course" else ax.set_ylim(-0.8, 0.8)
+        ax.set_ylim(-1.7, 1.0) if world == "obstacle_course" else ax.set_ylim(-0.8, 0.8)
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         n_p = sum(r.kind == "pilot" for r in rs)
