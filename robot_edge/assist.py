@@ -80,7 +80,7 @@ class AssistConfig(Section, frozen=True):
     stick 0.07, about 5 mm/s in the simulation against 17 at full stick)."""
     stop_distance_m: Annotated[float, between(0.0, 10.0, "m")] = 0.45
     """m. At or below this distance the forward crawl stops. Keep it above ``vision.obstacle_min_range_m`` (0.3 m)
-    plus the distance the robot needs to stop (docs/benchmarks.md, "Speed guard")."""
+    plus the distance the robot needs to stop (docs/benchmarks.md, "Assisted driving and the pilot")."""
     resume_margin_m: Annotated[float, between(0.0, 1.0, "m")] = 0.05
     """m. Once a guard has stopped the forward crawl, it stays stopped until the hazard is this much beyond its stop
     distance (or is gone): the gait's sway and the vision's centimetre scatter must not make a stopped robot creep
