@@ -212,7 +212,8 @@ class ConsoleSettings(Section, frozen=True):
     map_fps: Annotated[float, between(1.0, 240.0, "Hz")] = 40.0
     """Hz. How often the UI looks for a new map and draws it: at most this many maps are drawn per second
     and only the newest is drawn, so a faster camera never builds a backlog. 40 keeps the depth view fluid
-    (the paper's camera gives 60) at well under half a core (bench/bench_console.py)."""
+    (the paper's camera gives 60); on a quiet machine the console then drew 39 maps/s at 57 % of a core, and
+    at 30 it drew 29 at 53 %: most of the cost is not the drawing (docs/benchmarks.md, bench/bench_console.py)."""
     take_control: bool = True
     """Ask for the control lease as soon as the robot is seen (the edge grants it only when it is free)."""
 
