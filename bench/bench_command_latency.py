@@ -38,8 +38,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def latency(rate: float, seconds: float, realtime: int, process_priority: int) -> dict[str, Any]:
     port = free_port()
-    service = EdgeService(edge_config(port, rate, seconds, realtime_priority=realtime,
-                                      process_priority=process_priority))
+    service = EdgeService(
+        edge_config(port, rate, seconds, realtime_priority=realtime, process_priority=process_priority)
+    )
     service.start()
     loop = service.loop
     assert loop is not None
@@ -62,9 +63,15 @@ def latency(rate: float, seconds: float, realtime: int, process_priority: int) -
         first_applied.setdefault(seq, t)
     lat = np.array([first_applied[s] - puts[s] for s in first_applied if s in puts])
     lat = lat[len(lat) // 10 :]  # drop the first tenth: connection set-up
-    return {"rate": rate, "n": len(lat), "sent": len(puts), "p50_ms": float(np.percentile(lat, 50)) * 1e3,
-            "p99_ms": float(np.percentile(lat, 99)) * 1e3, "max_ms": float(lat.max()) * 1e3,
-            "goal_ms": (1.0 / rate + 0.002) * 1e3}
+    return {
+        "rate": rate,
+        "n": len(lat),
+        "sent": len(puts),
+        "p50_ms": float(np.percentile(lat, 50)) * 1e3,
+        "p99_ms": float(np.percentile(lat, 99)) * 1e3,
+        "max_ms": float(lat.max()) * 1e3,
+        "goal_ms": (1.0 / rate + 0.002) * 1e3,
+    }
 
 
 def peak_rss(seconds: float) -> float:
@@ -77,8 +84,9 @@ def peak_rss(seconds: float) -> float:
             f'[zenoh]\nlisten = ["tcp/127.0.0.1:{port}"]\nmulticast_scouting = false\ngossip_scouting = false\n'
             '[regulator]\ndriver = "lag"\n'
         )
-        edge = subprocess.Popen([sys.executable, "-m", "tetra", "edge", "--config", str(config), "--log-level",
-                                 "WARNING"], cwd=ROOT)
+        edge = subprocess.Popen(
+            [sys.executable, "-m", "tetra", "edge", "--config", str(config), "--log-level", "WARNING"], cwd=ROOT
+        )
         try:
             time.sleep(2.0)
             console = console_process(port, seconds)
@@ -98,19 +106,26 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--rate", type=float, nargs="+", default=[100.0, 500.0])
     parser.add_argument("--realtime", type=int, default=0, help="SCHED_FIFO priority of the control thread")
-    parser.add_argument("--process-priority", type=int, default=0,
-                        help="SCHED_FIFO priority of the edge's other threads (0: off)")
+    parser.add_argument(
+        "--process-priority", type=int, default=0, help="SCHED_FIFO priority of the edge's other threads (0: off)"
+    )
     args = parser.parse_args()
-    print(f"# command latency, console put -> regulator write, 50 Hz intents, SCHED_FIFO control "
-          f"{args.realtime or 'off'}, other threads {args.process_priority or 'off'}")
+    print(
+        f"# command latency, console put -> regulator write, 50 Hz intents, SCHED_FIFO control "
+        f"{args.realtime or 'off'}, other threads {args.process_priority or 'off'}"
+    )
     print("| control rate (Hz) | intents | p50 (ms) | p99 (ms) | max (ms) | goal p99 (ms) |")
     print("| --- | --- | --- | --- | --- | --- |")
     for rate in args.rate:
         r = latency(rate, args.seconds, args.realtime, args.process_priority)
-        print(f"| {rate:.0f} | {r['n']} | {r['p50_ms']:.2f} | {r['p99_ms']:.2f} | {r['max_ms']:.2f} | "
-              f"{r['goal_ms']:.1f} |")
-    print(f"\npeak RSS of `tetra edge` (lag regulators, no camera, driven {args.seconds:g} s): "
-          f"{peak_rss(args.seconds):.0f} MB")
+        print(
+            f"| {rate:.0f} | {r['n']} | {r['p50_ms']:.2f} | {r['p99_ms']:.2f} | {r['max_ms']:.2f} | "
+            f"{r['goal_ms']:.1f} |"
+        )
+    print(
+        f"\npeak RSS of `tetra edge` (lag regulators, no camera, driven {args.seconds:g} s): "
+        f"{peak_rss(args.seconds):.0f} MB"
+    )
     print("reproduce: .venv/bin/python bench/bench_command_latency.py " + " ".join(sys.argv[1:]))
     return 0
 

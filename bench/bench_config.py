@@ -26,8 +26,20 @@ import msgspec
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE = {"period": 2.5, "rho_max": 0.1, "blend_time": 0.4, "rho_rate": 0.2, "correction_rho": 0.09}
-NAMES = ["period", "rho_max", "blend_time", "rho_rate", "cog_shift_threshold", "cog_shift_ramp", "cog_shift_reach",
-         "correction_rho", "limb3_phase", "limb4_phase", "dead_zone", "sigma_max"]
+NAMES = [
+    "period",
+    "rho_max",
+    "blend_time",
+    "rho_rate",
+    "cog_shift_threshold",
+    "cog_shift_ramp",
+    "cog_shift_reach",
+    "correction_rho",
+    "limb3_phase",
+    "limb4_phase",
+    "dead_zone",
+    "sigma_max",
+]
 
 
 class MsgspecSection(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -45,8 +57,10 @@ class MsgspecSection(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw
     sigma_max: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.12
 
 
-BOUNDS = {f.name: (f.type.ge if f.type.ge is not None else f.type.gt, f.type.le)  # type: ignore[union-attr]
-          for f in msgspec.inspect.type_info(MsgspecSection).fields}  # type: ignore[union-attr]
+BOUNDS = {
+    f.name: (f.type.ge if f.type.ge is not None else f.type.gt, f.type.le)  # type: ignore[union-attr]
+    for f in msgspec.inspect.type_info(MsgspecSection).fields
+}  # type: ignore[union-attr]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,11 +111,16 @@ def pydantic_reader() -> Any:
 
 def import_ms(module: str, repeat: int) -> float:
     """Shortest wall time of ``import module`` in a fresh interpreter over ``repeat`` runs, in ms."""
+
     def run(code: str) -> float:
         times = []
         for _ in range(repeat):
-            out = subprocess.run([sys.executable, "-c", f"import time; t = time.perf_counter(); {code}; "
-                                  "print(time.perf_counter() - t)"], capture_output=True, text=True, check=True)
+            out = subprocess.run(
+                [sys.executable, "-c", f"import time; t = time.perf_counter(); {code}; print(time.perf_counter() - t)"],
+                capture_output=True,
+                text=True,
+                check=True,
+            )
             times.append(float(out.stdout))
         return min(times) * 1e3
 

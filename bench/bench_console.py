@@ -91,9 +91,19 @@ def publisher(port: int, rate: float, seconds: float) -> int:
         k = 0
         while time.monotonic() - start < seconds:
             now = time.monotonic()
-            map_pub.put(encode_map(frames[k % len(frames)], sequence=k, capture_time=now, focal_px=300.0,
-                                   baseline_m=0.06, min_disparity=0, num_disparities=64,
-                                   nearest=Nearest(0.4 + 0.3 * np.sin(k / 50), 160.0, 120.0), flags=FLAG_CALIBRATED))
+            map_pub.put(
+                encode_map(
+                    frames[k % len(frames)],
+                    sequence=k,
+                    capture_time=now,
+                    focal_px=300.0,
+                    baseline_m=0.06,
+                    min_disparity=0,
+                    num_disparities=64,
+                    nearest=Nearest(0.4 + 0.3 * np.sin(k / 50), 160.0, 120.0),
+                    flags=FLAG_CALIBRATED,
+                )
+            )
             if k % max(1, round(rate / 20)) == 0:
                 state_pub.put(encode_state(RobotState(
                     robot_id=ROBOT, seq=k, time=now, pressures=tuple(0.5 + 0.1 * i for i in range(12)),
@@ -117,8 +127,9 @@ async def console(port: int, seconds: float, size: tuple[int, int]) -> dict[str,
     from kit.zenoh import ConsoleZenohSettings
 
     settings = ConsoleZenohSettings(connect=(f"tcp/127.0.0.1:{port}",))
-    link = ZenohLink(ROBOT, "bench", settings, KeyboardStick(JoystickConfig()),
-                     controls=OperatorControls(want_control=False))
+    link = ZenohLink(
+        ROBOT, "bench", settings, KeyboardStick(JoystickConfig()), controls=OperatorControls(want_control=False)
+    )
     ages: list[float] = []
     take = link.take_map
 
@@ -270,8 +281,10 @@ def web(port: int, seconds: float, size: tuple[int, int], screenshot: str | None
             (cpu, processes), wall = tree(server.pid), time.monotonic() - wall0
             cpu -= cpu0
             if server.poll() is not None or processes < 2:  # the server and the page's console (and its shell)
-                raise SystemExit(f"the web server or the page's console exited during the run ({processes} "
-                                 f"processes left):\n{''.join(log[-40:])}")
+                raise SystemExit(
+                    f"the web server or the page's console exited during the run ({processes} "
+                    f"processes left):\n{''.join(log[-40:])}"
+                )
             if cpu <= 0:
                 raise SystemExit(f"no CPU time counted for the server's processes ({processes}): not measured")
             cols, rows = screen.columns, screen.lines
@@ -281,8 +294,13 @@ def web(port: int, seconds: float, size: tuple[int, int], screenshot: str | None
     finally:
         server.terminate()
         server.wait(20)
-    return {"cpu_share": cpu / wall, "drawn_per_s": statistics.median(samples) if samples else 0.0,
-            "cols": float(cols), "rows": float(rows), "seconds": wall}
+    return {
+        "cpu_share": cpu / wall,
+        "drawn_per_s": statistics.median(samples) if samples else 0.0,
+        "cols": float(cols),
+        "rows": float(rows),
+        "seconds": wall,
+    }
 
 
 def main() -> int:
@@ -292,8 +310,11 @@ def main() -> int:
     parser.add_argument("--size", default="120x40", help="terminal size COLSxROWS")
     parser.add_argument("--web", action="store_true", help="through tetra console --web and headless chromium")
     parser.add_argument("--screenshot", metavar="PNG", help="with --web: save the page at the end (docs/img/)")
-    parser.add_argument("--cost", action="store_true",
-                        help="no publisher: the UI thread's CPU per map drawn and per status refresh, in process")
+    parser.add_argument(
+        "--cost",
+        action="store_true",
+        help="no publisher: the UI thread's CPU per map drawn and per status refresh, in process",
+    )
     parser.add_argument("--publisher", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--port", type=int, default=0, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -307,16 +328,27 @@ def main() -> int:
         print(f"console at {cols}x{rows}, UI thread CPU per step (in process, scripted link, 200 steps each):")
         print(f"  one map drawn            {c['map']:6.2f} ms   (poll, decode-free layout, the screen's refresh)")
         print(f"  one status refresh       {c['status']:6.2f} ms   alone, {both:.2f} ms in a frame with a map")
-        print(f"  30 maps/s + 10 Hz status {100 * share:6.1f} % of one core, UI thread only (link thread and Zenoh "
-              "not included)")
+        print(
+            f"  30 maps/s + 10 Hz status {100 * share:6.1f} % of one core, UI thread only (link thread and Zenoh "
+            "not included)"
+        )
         print(f"reproduce: .venv/bin/python bench/bench_console.py --cost --size {args.size}")
         return 0
     port = free_port()
     root = str(Path(__file__).resolve().parent.parent)
     # the web console's process starts only once the page connects: keep publishing through its start-up
     extra = 200 if args.web else 20
-    command = [sys.executable, __file__, "--publisher", "--port", str(port), "--rate", str(args.rate),
-               "--seconds", str(args.seconds + extra)]
+    command = [
+        sys.executable,
+        __file__,
+        "--publisher",
+        "--port",
+        str(port),
+        "--rate",
+        str(args.rate),
+        "--seconds",
+        str(args.seconds + extra),
+    ]
     proc = subprocess.Popen(command, env={**os.environ, "PYTHONPATH": root})
     try:
         time.sleep(1.0)
@@ -328,25 +360,36 @@ def main() -> int:
         proc.terminate()
         proc.wait(timeout=10)
     if args.web:
-        print(f"console through a browser at {w['cols']:.0f}x{w['rows']:.0f}, {args.rate:.0f} maps/s published, "
-              f"{w['seconds']:.1f} s window")
-        print(f"  maps drawn         {w['drawn_per_s']:6.1f} /s   (median of the console's own 2 s figure; "
-              "goal >= 30)")
-        print(f"  server-side CPU    {100 * w['cpu_share']:6.1f} % of one core   (web server + the page's console "
-              "process; goal <= 50 %)")
-        print(f"reproduce: .venv/bin/python bench/bench_console.py --web --seconds {args.seconds:g} "
-              f"--rate {args.rate:g} --size {args.size}")
+        print(
+            f"console through a browser at {w['cols']:.0f}x{w['rows']:.0f}, {args.rate:.0f} maps/s published, "
+            f"{w['seconds']:.1f} s window"
+        )
+        print(f"  maps drawn         {w['drawn_per_s']:6.1f} /s   (median of the console's own 2 s figure; goal >= 30)")
+        print(
+            f"  server-side CPU    {100 * w['cpu_share']:6.1f} % of one core   (web server + the page's console "
+            "process; goal <= 50 %)"
+        )
+        print(
+            f"reproduce: .venv/bin/python bench/bench_console.py --web --seconds {args.seconds:g} "
+            f"--rate {args.rate:g} --size {args.size}"
+        )
         return 0
     print(f"console at {cols}x{rows}, {args.rate:.0f} maps/s published (320x240), {r['seconds']:.1f} s window")
     print(f"  maps received      {r['received_per_s']:6.1f} /s")
     print(f"  maps drawn         {r['drawn_per_s']:6.1f} /s   (goal >= 30)")
-    print(f"  console CPU        {100 * r['cpu_share']:6.1f} % of one core   (goal <= 50 %); UI thread "
-          f"{100 * r['ui_share']:.1f} %; {r['cpu_ms_per_drawn']:.1f} ms of CPU per drawn map")
-    print(f"  drawn map age      p50 {r['age_p50_ms']:.1f} ms, p99 {r['age_p99_ms']:.1f} ms, "
-          f"max {r['age_max_ms']:.1f} ms   (capture -> drawn; no backlog: stays within a frame or two)")
+    print(
+        f"  console CPU        {100 * r['cpu_share']:6.1f} % of one core   (goal <= 50 %); UI thread "
+        f"{100 * r['ui_share']:.1f} %; {r['cpu_ms_per_drawn']:.1f} ms of CPU per drawn map"
+    )
+    print(
+        f"  drawn map age      p50 {r['age_p50_ms']:.1f} ms, p99 {r['age_p99_ms']:.1f} ms, "
+        f"max {r['age_max_ms']:.1f} ms   (capture -> drawn; no backlog: stays within a frame or two)"
+    )
     print(f"  malformed maps     {r['malformed']:.0f}")
-    print(f"reproduce: .venv/bin/python bench/bench_console.py --seconds {args.seconds:g} --rate {args.rate:g} "
-          f"--size {args.size}")
+    print(
+        f"reproduce: .venv/bin/python bench/bench_console.py --seconds {args.seconds:g} --rate {args.rate:g} "
+        f"--size {args.size}"
+    )
     return 0
 
 

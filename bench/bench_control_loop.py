@@ -49,12 +49,14 @@ def free_port() -> int:
 
 
 def edge_config(port: int, rate: float, seconds: float, **edge: Any) -> EdgeConfig:
-    return EdgeConfig.from_mapping({
-        "robot_id": ROBOT,
-        "edge": {"control_rate": rate, "state_rate": 20.0, "stats_window": int(rate * seconds) + 10, **edge},
-        "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "multicast_scouting": False, "gossip_scouting": False},
-        "regulator": {"driver": "lag"},
-    })
+    return EdgeConfig.from_mapping(
+        {
+            "robot_id": ROBOT,
+            "edge": {"control_rate": rate, "state_rate": 20.0, "stats_window": int(rate * seconds) + 10, **edge},
+            "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "multicast_scouting": False, "gossip_scouting": False},
+            "regulator": {"driver": "lag"},
+        }
+    )
 
 
 class BenchConsole:
@@ -68,8 +70,9 @@ class BenchConsole:
         conf.insert_json5("scouting/gossip/enabled", "false")
         self.session = zenoh.open(conf)
         self.token = self.session.liveliness().declare_token(keys.console_liveliness(ROBOT, console_id))
-        self.pub = self.session.declare_publisher(keys.intent(ROBOT, console_id), express=True,
-                                                  priority=zenoh.Priority.INTERACTIVE_HIGH)
+        self.pub = self.session.declare_publisher(
+            keys.intent(ROBOT, console_id), express=True, priority=zenoh.Priority.INTERACTIVE_HIGH
+        )
         self.id = console_id
         self.period = 1.0 / rate
         self.put_times: dict[int, float] = {}
@@ -82,8 +85,9 @@ class BenchConsole:
         next_t = time.monotonic()
         while not self._stop.is_set():
             next_t += self.period
-            intent = Intent(seq=self.seq, sent=time.monotonic(), console_id=self.id, epoch=self.epoch,
-                            sigma_y=0.1, control="take")
+            intent = Intent(
+                seq=self.seq, sent=time.monotonic(), console_id=self.id, epoch=self.epoch, sigma_y=0.1, control="take"
+            )
             payload = encode_intent(intent)
             self.put_times[self.seq] = time.monotonic()
             self.pub.put(payload)
@@ -136,9 +140,12 @@ class SyntheticCamera:
 
 def console_process(port: int, seconds: float, rate: float = 50.0) -> subprocess.Popen[str]:
     """Start a BenchConsole in a child process for ``seconds``; it prints {seq: put time} as JSON at the end."""
-    return subprocess.Popen([sys.executable, __file__, "--console", str(port), "--seconds", str(seconds),
-                             "--intent-rate", str(rate)], stdout=subprocess.PIPE, text=True,
-                            cwd=Path(__file__).resolve().parents[1])
+    return subprocess.Popen(
+        [sys.executable, __file__, "--console", str(port), "--seconds", str(seconds), "--intent-rate", str(rate)],
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=Path(__file__).resolve().parents[1],
+    )
 
 
 def console_main(port: int, seconds: float, rate: float) -> int:
@@ -158,16 +165,21 @@ def start_load(kind: str, service: EdgeService, vision_bands: int = 1) -> tuple[
         camera = SyntheticCamera().camera
         camera.connect()
         assert service.transport is not None
-        worker = VisionWorker(camera, {"matcher": "bm", "block_size": 21, "match_bands": vision_bands},
-                              service.transport.publish_disparity)
+        worker = VisionWorker(
+            camera,
+            {"matcher": "bm", "block_size": 21, "match_bands": vision_bands},
+            service.transport.publish_disparity,
+        )
         worker.start()
         return (worker, camera), stop
     if kind == "busy":
+
         def spin() -> None:
             x = 0
             while not stop.is_set():
                 for i in range(1000):
                     x += i * i
+
         thread = threading.Thread(target=spin, daemon=True)
         thread.start()
         return thread, stop
@@ -214,10 +226,17 @@ def run(rate: float, seconds: float, load: str, vision_bands: int = 1, **edge: A
     t = np.array(starts[begin:end])
     error = np.abs(np.diff(t) - 1.0 / rate)
     return {
-        "rate": rate, "load": load, "ticks": len(t), "p50_us": float(np.percentile(error, 50)) * 1e6,
-        "p99_us": float(np.percentile(error, 99)) * 1e6, "max_us": float(error.max()) * 1e6,
-        "overrun_pct": 100.0 * overruns / max(1, len(t)), "work_p99_us": stats.work_p99 * 1e6,
-        "safety": safety, "errors": errors, **extra,
+        "rate": rate,
+        "load": load,
+        "ticks": len(t),
+        "p50_us": float(np.percentile(error, 50)) * 1e6,
+        "p99_us": float(np.percentile(error, 99)) * 1e6,
+        "max_us": float(error.max()) * 1e6,
+        "overrun_pct": 100.0 * overruns / max(1, len(t)),
+        "work_p99_us": stats.work_p99 * 1e6,
+        "safety": safety,
+        "errors": errors,
+        **extra,
     }
 
 
@@ -228,29 +247,43 @@ def main() -> int:
     parser.add_argument("--load", choices=["vision", "busy", "none"], default="vision")
     parser.add_argument("--vision-bands", type=int, default=1, help="vision.match_bands of the vision load")
     parser.add_argument("--spin-margin", type=float, default=None, help="s; override edge.spin_margin")
-    parser.add_argument("--realtime", type=int, default=0,
-                        help="edge.realtime_priority: SCHED_FIFO priority of the control thread (0: normal)")
+    parser.add_argument(
+        "--realtime",
+        type=int,
+        default=0,
+        help="edge.realtime_priority: SCHED_FIFO priority of the control thread (0: normal)",
+    )
     parser.add_argument("--console", type=int, default=None, help=argparse.SUPPRESS)  # child mode: the console
     parser.add_argument("--intent-rate", type=float, default=50.0, help=argparse.SUPPRESS)
-    parser.add_argument("--process-priority", type=int, default=0,
-                        help="edge.process_priority: SCHED_FIFO priority of the edge's other threads (0: off)")
+    parser.add_argument(
+        "--process-priority",
+        type=int,
+        default=0,
+        help="edge.process_priority: SCHED_FIFO priority of the edge's other threads (0: off)",
+    )
     args = parser.parse_args()
     if args.console is not None:
         return console_main(args.console, args.seconds, args.intent_rate)
     edge: dict[str, Any] = {"realtime_priority": args.realtime, "process_priority": args.process_priority}
     if args.spin_margin is not None:
         edge["spin_margin"] = args.spin_margin
-    print(f"# control-loop jitter, load={args.load}, {args.seconds:g} s per rate, 50 Hz intents over Zenoh, "
-          f"SCHED_FIFO control {args.realtime or 'off'}, other threads {args.process_priority or 'off'}"
-          + (f", vision match_bands {args.vision_bands}" if args.load == "vision" else ""))
-    print("| rate (Hz) | ticks | period error p50 (us) | p99 (us) | max (us) | overruns (%) | tick work p99 (us) |"
-          " vision fps |")
+    print(
+        f"# control-loop jitter, load={args.load}, {args.seconds:g} s per rate, 50 Hz intents over Zenoh, "
+        f"SCHED_FIFO control {args.realtime or 'off'}, other threads {args.process_priority or 'off'}"
+        + (f", vision match_bands {args.vision_bands}" if args.load == "vision" else "")
+    )
+    print(
+        "| rate (Hz) | ticks | period error p50 (us) | p99 (us) | max (us) | overruns (%) | tick work p99 (us) |"
+        " vision fps |"
+    )
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for rate in args.rates:
         r = run(rate, args.seconds, args.load, args.vision_bands, **edge)
         fps = r.get("vision_fps")
-        print(f"| {rate:.0f} | {r['ticks']} | {r['p50_us']:.0f} | {r['p99_us']:.0f} | {r['max_us']:.0f} | "
-              f"{r['overrun_pct']:.3f} | {r['work_p99_us']:.0f} | {'' if fps is None else f'{fps:.1f}'} |")
+        print(
+            f"| {rate:.0f} | {r['ticks']} | {r['p50_us']:.0f} | {r['p99_us']:.0f} | {r['max_us']:.0f} | "
+            f"{r['overrun_pct']:.3f} | {r['work_p99_us']:.0f} | {'' if fps is None else f'{fps:.1f}'} |"
+        )
         assert r["safety"] == "running", r  # the console really drove the robot the whole time
         for error in r["errors"]:
             print(f"  note: {error}")

@@ -21,8 +21,9 @@ from common import protocol
 from common.protocol import Intent, IntentEcho, RobotState, encode_intent, encode_state
 
 INTENT = encode_intent(Intent(seq=5, sent=1.0, console_id="op1", epoch=3, sigma_y=0.1))
-STATE = encode_state(RobotState(robot_id="r1", seq=1, time=1.0, pressures=(0.5,) * 12,
-                                intent=IntentEcho(1, 1, 1.0, "op1")))
+STATE = encode_state(
+    RobotState(robot_id="r1", seq=1, time=1.0, pressures=(0.5,) * 12, intent=IntentEcho(1, 1, 1.0, "op1"))
+)
 
 
 def timed() -> tuple[float, float]:
@@ -44,10 +45,14 @@ def main() -> int:
         without = timed()
     finally:
         protocol.msgpack.unpackb = original  # type: ignore[attr-defined]
-    print(f"decode_intent {with_check[0]:.2f} us with the check, {without[0]:.2f} us without: "
-          f"ratio {with_check[0] / without[0]:.2f}")
-    print(f"decode_state  {with_check[1]:.2f} us with the check, {without[1]:.2f} us without: "
-          f"ratio {with_check[1] / without[1]:.2f}")
+    print(
+        f"decode_intent {with_check[0]:.2f} us with the check, {without[0]:.2f} us without: "
+        f"ratio {with_check[0] / without[0]:.2f}"
+    )
+    print(
+        f"decode_state  {with_check[1]:.2f} us with the check, {without[1]:.2f} us without: "
+        f"ratio {with_check[1] / without[1]:.2f}"
+    )
     return 0
 
 

@@ -74,11 +74,14 @@ class Robot:
         import zenoh
 
         self.state_pub = session.declare_publisher(
-            keys.state(ROBOT), encoding=keys.MSGPACK_ENCODING, congestion_control=zenoh.CongestionControl.DROP)
+            keys.state(ROBOT), encoding=keys.MSGPACK_ENCODING, congestion_control=zenoh.CongestionControl.DROP
+        )
         self.map_pub = session.declare_publisher(
-            keys.disparity(ROBOT), encoding=keys.MAP_ENCODING, congestion_control=zenoh.CongestionControl.DROP)
+            keys.disparity(ROBOT), encoding=keys.MAP_ENCODING, congestion_control=zenoh.CongestionControl.DROP
+        )
         self.image_pub = session.declare_publisher(
-            keys.image(ROBOT), encoding=keys.IMAGE_ENCODING, congestion_control=zenoh.CongestionControl.DROP)
+            keys.image(ROBOT), encoding=keys.IMAGE_ENCODING, congestion_control=zenoh.CongestionControl.DROP
+        )
         self.token = session.liveliness().declare_token(keys.robot_liveliness(ROBOT))
         config = RobotConfig()
         reply = encode_config(ConfigReply(robot_id=ROBOT, robot=config.to_mapping(), edge={}))
@@ -133,13 +136,26 @@ class Robot:
         from common.imagemsg import CODEC_JPEG, LAYOUT_LEFT_RECTIFIED, ImageHeader, pack_image
 
         frame = self.frames[seq % len(self.frames)]
-        ok, jpeg = cv2.imencode(".jpg", cv2.normalize(frame, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8),
-                                [cv2.IMWRITE_JPEG_QUALITY, 50])
+        ok, jpeg = cv2.imencode(
+            ".jpg", cv2.normalize(frame, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8), [cv2.IMWRITE_JPEG_QUALITY, 50]
+        )
         assert ok
         h, w = frame.shape
-        return pack_image(ImageHeader(codec=CODEC_JPEG, quality=50, layout=LAYOUT_LEFT_RECTIFIED, channels=1, width=w,
-                                      height=h, rate=IMAGE_RATE, sequence=seq, capture_time=0.0, index=seq),
-                          jpeg.tobytes())
+        return pack_image(
+            ImageHeader(
+                codec=CODEC_JPEG,
+                quality=50,
+                layout=LAYOUT_LEFT_RECTIFIED,
+                channels=1,
+                width=w,
+                height=h,
+                rate=IMAGE_RATE,
+                sequence=seq,
+                capture_time=0.0,
+                index=seq,
+            ),
+            jpeg.tobytes(),
+        )
 
     def _run(self) -> None:
         start = time.monotonic()
@@ -213,8 +229,18 @@ def recording_cost(frames: list[np.ndarray]) -> None:
         grey = cv2.normalize(f, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
         ok, jpeg = cv2.imencode(".jpg", grey, [cv2.IMWRITE_JPEG_QUALITY, 50])
         assert ok
-        header = ImageHeader(codec=CODEC_JPEG, quality=50, layout=LAYOUT_LEFT_RECTIFIED, channels=1, width=w,
-                             height=h, rate=15.0, sequence=k, capture_time=0.0, index=k)
+        header = ImageHeader(
+            codec=CODEC_JPEG,
+            quality=50,
+            layout=LAYOUT_LEFT_RECTIFIED,
+            channels=1,
+            width=w,
+            height=h,
+            rate=15.0,
+            sequence=k,
+            capture_time=0.0,
+            index=k,
+        )
         pictures.append(pack_image(header, jpeg.tobytes()))
 
     def per_message(fn: Any, messages: list[bytes]) -> tuple[float, list[Any]]:
@@ -235,8 +261,10 @@ def recording_cost(frames: list[np.ndarray]) -> None:
     base_img, _ = per_message(lambda m: convert(KIND_IMAGE, m), pictures)
     comp_ms, comp = per_message(lambda m: compressed_image_message(m, 0), pictures)
     assert all(d is not None for d in depth) and all(c is not None for c in comp)
-    print(f"tetra record's Foxglove images ({w}x{h}, {len(compact)} maps and images; load average "
-          f"{os.getloadavg()[0]:.1f}):")
+    print(
+        f"tetra record's Foxglove images ({w}x{h}, {len(compact)} maps and images; load average "
+        f"{os.getloadavg()[0]:.1f}):"
+    )
     print("| message | CPU per message | of a core at 15/s | bytes raw | in zstd-3 chunks |")
     print("| --- | --- | --- | --- | --- |")
     rows = [
@@ -253,8 +281,9 @@ def recording_cost(frames: list[np.ndarray]) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=15.0, help="length of each phase (s)")
-    parser.add_argument("--recording-cost-only", action="store_true",
-                        help="only what tetra record's Foxglove images cost a recording")
+    parser.add_argument(
+        "--recording-cost-only", action="store_true", help="only what tetra record's Foxglove images cost a recording"
+    )
     args = parser.parse_args()
     recording_cost(maps(64))
     if args.recording_cost_only:
@@ -325,8 +354,10 @@ def main() -> int:
         if puts:
             map_lat.append((m.received_ns - puts[-1]) / 1e6)
     span = args.seconds
-    print(f"bridge CPU, {STATE_RATE:g} Hz state + {IMAGE_RATE:g} fps camera image (320x240 JPEG 50) + "
-          f"{MAP_RATE:g} maps/s (320x240, ZSTD scale 4), % of one core:")
+    print(
+        f"bridge CPU, {STATE_RATE:g} Hz state + {IMAGE_RATE:g} fps camera image (320x240 JPEG 50) + "
+        f"{MAP_RATE:g} maps/s (320x240, ZSTD scale 4), % of one core:"
+    )
     print(f"  unwatched (no client):           {idle:5.1f} %")
     print(f"  watched (client on every channel): {watched:5.1f} %   (goal <= 25 %)")
     print(
@@ -347,8 +378,10 @@ def main() -> int:
         f"  added by the bridge (state): p50 {pct(state_lat, 50) - pct(base_lat, 50):.2f} ms,"
         f" p99 {pct(state_lat, 99) - pct(base_lat, 99):.2f} ms"
     )
-    print(f"1-min load average at the start of the unwatched phase, the watched phase and its end: "
-          f"{', '.join(f'{x:.1f}' for x in loads)} on {os.cpu_count()} cores")
+    print(
+        f"1-min load average at the start of the unwatched phase, the watched phase and its end: "
+        f"{', '.join(f'{x:.1f}' for x in loads)} on {os.cpu_count()} cores"
+    )
     print("reproduce: nice -n 10 .venv/bin/python bench/bench_foxglove.py --seconds", f"{args.seconds:g}")
     return 0
 

@@ -108,8 +108,10 @@ def naive_tick(sx: float, sy: float, phase: float, config: RobotConfig) -> np.nd
     decision = decide(sx, sy, config.joystick, gait.rho_max)
     sign = 1.0 if decision.mode is GaitMode.FORWARD else -1.0
     targets = np.zeros((4, 2))
-    for limb, rho, sense, offset in ((2, decision.rho3, gait.limb3_sense, gait.limb3_phase),
-                                     (3, decision.rho4, gait.limb4_sense, gait.limb4_phase)):
+    for limb, rho, sense, offset in (
+        (2, decision.rho3, gait.limb3_sense, gait.limb3_phase),
+        (3, decision.rho4, gait.limb4_sense, gait.limb4_phase),
+    ):
         theta = sign * sense * 2.0 * np.pi * phase + offset
         targets[limb] = (rho * np.cos(theta), rho * np.sin(theta))  # eq. (9)
     pressures = np.empty(12)
@@ -162,17 +164,21 @@ def main(argv: list[str] | None = None) -> int:
         ("core, steady stick", lambda: time_core(GaitCore(config), [STEADY_STICK] * ticks)),
         ("core, stick changes every tick", lambda: time_core(GaitCore(config), random_walk_sticks(ticks))),
         ("core, in-place turn", lambda: time_core(GaitCore(config), [(-0.05, 0.0)] * ticks)),
-        ("core + scipy brentq (no memo)",
-         lambda: time_core(GaitCore(config, phi_solver=_phi_by_brentq), [STEADY_STICK] * max(ticks // 10, 200))),
+        (
+            "core + scipy brentq (no memo)",
+            lambda: time_core(GaitCore(config, phi_solver=_phi_by_brentq), [STEADY_STICK] * max(ticks // 10, 200)),
+        ),
     ]
     for name, run in cases:
         results[name] = percentiles(run())
     naive_samples, naive_error = time_naive(config, naive_ticks)
     results["naive baseline (minimize_scalar)"] = percentiles(naive_samples)
 
-    print(f"gait-core tick, {platform.python_implementation()} {platform.python_version()}, "
-          f"{platform.machine()}, numpy {np.__version__}, {os.cpu_count()} CPUs, "
-          f"load average {os.getloadavg()[0]:.1f} (the machine is shared: figures vary with it)")
+    print(
+        f"gait-core tick, {platform.python_implementation()} {platform.python_version()}, "
+        f"{platform.machine()}, numpy {np.__version__}, {os.cpu_count()} CPUs, "
+        f"load average {os.getloadavg()[0]:.1f} (the machine is shared: figures vary with it)"
+    )
     print(f"{'case':<36} {'median us':>10} {'p90 us':>9} {'p99 us':>9}")
     for name, (median, p90, p99) in results.items():
         print(f"{name:<36} {median:>10.2f} {p90:>9.2f} {p99:>9.2f}")

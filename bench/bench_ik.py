@@ -122,21 +122,31 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print("Eq. (5a), (5b), (1) and the pressure map for limb-tip targets spread uniformly over the workspace")
     print(f"({args.targets:,} targets per vectorised call; median of {args.repeats}; baseline on {len(xs):,} of them).")
-    print(f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
-          f"NumPy {np.__version__}; {os.cpu_count()} cores, load average {load:.1f} during the run.")
+    print(
+        f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
+        f"NumPy {np.__version__}; {os.cpu_count()} cores, load average {load:.1f} during the run."
+    )
     print()
     print("| path | limb IK per second | per target |")
     print("| --- | ---: | ---: |")
-    print(f"| vectorised (NumPy, `tip_inverse` + `pma_lengths` + pressures) | {per_s_vec:,.0f} | "
-          f"{1e9 / per_s_vec:.0f} ns |")
-    print(f"| scalar control-tick path (`g_inverse_scalar` + `pma_lengths_scalar`) | {per_s_scalar:,.0f} | "
-          f"{1e6 / per_s_scalar:.2f} us |")
+    print(
+        f"| vectorised (NumPy, `tip_inverse` + `pma_lengths` + pressures) | {per_s_vec:,.0f} | "
+        f"{1e9 / per_s_vec:.0f} ns |"
+    )
+    print(
+        f"| scalar control-tick path (`g_inverse_scalar` + `pma_lengths_scalar`) | {per_s_scalar:,.0f} | "
+        f"{1e6 / per_s_scalar:.2f} us |"
+    )
     print(f"| naive baseline (scipy.optimize.brentq per target) | {per_s_base:,.0f} | {1e6 / per_s_base:.1f} us |")
     print()
-    print(f"Vectorised / baseline: **{per_s_vec / per_s_base:,.0f}x**; goal >= 1,000,000 limb IK/s: "
-          f"**{'met' if per_s_vec >= 1e6 else 'NOT met'}**.")
-    print(f"Agreement on the subsample: phi within {phi_diff:.1e} rad of brentq (xtol 1e-13), pressures within "
-          f"{p_diff:.1e} bar; scalar path within {scalar_diff:.1e} rad of the vectorised one.")
+    print(
+        f"Vectorised / baseline: **{per_s_vec / per_s_base:,.0f}x**; goal >= 1,000,000 limb IK/s: "
+        f"**{'met' if per_s_vec >= 1e6 else 'NOT met'}**."
+    )
+    print(
+        f"Agreement on the subsample: phi within {phi_diff:.1e} rad of brentq (xtol 1e-13), pressures within "
+        f"{p_diff:.1e} bar; scalar path within {scalar_diff:.1e} rad of the vectorised one."
+    )
     print()
     print("Reproduce with:")
     print()

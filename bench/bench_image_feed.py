@@ -133,8 +133,10 @@ def bench_codecs(frames: dict[str, list[np.ndarray]], repeats: int) -> None:
                 with Image.open(io.BytesIO(data)) as im:
                     np.asarray(im.convert("RGB"))
                 dec.append((time.perf_counter() - t0) * 1e3)
-            print(f"{name:<12} {codec:<6} {quality:>3} {statistics.median(enc):>13.3f} {pct(enc, 95):>6.2f} "
-                  f"{statistics.median(sizes):>9.0f} {min(sizes):>6} {max(sizes):>6} {statistics.median(dec):>18.3f}")
+            print(
+                f"{name:<12} {codec:<6} {quality:>3} {statistics.median(enc):>13.3f} {pct(enc, 95):>6.2f} "
+                f"{statistics.median(sizes):>9.0f} {min(sizes):>6} {max(sizes):>6} {statistics.median(dec):>18.3f}"
+            )
 
 
 # -- pipeline: latency, map with and without the feed -----------------------------------------------------------

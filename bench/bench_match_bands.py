@@ -67,8 +67,10 @@ def main() -> int:
         d1[0, 0] = 1e-12
         cal_path = Path(folder) / "calibration.yaml"
         dataclasses.replace(ideal, D1=d1, source="bench").save(cal_path)
-        workers = {b: VisionWorker(_NoCamera(), {"calibration": str(cal_path), "match_bands": b},
-                                   lambda m: None) for b in (1, args.bands)}
+        workers = {
+            b: VisionWorker(_NoCamera(), {"calibration": str(cal_path), "match_bands": b}, lambda m: None)
+            for b in (1, args.bands)
+        }
         images = scenes(60)
         wall: dict[int, list[float]] = {b: [] for b in workers}
         cpu: dict[int, list[float]] = {b: [] for b in workers}
@@ -105,8 +107,11 @@ def main() -> int:
     print(f"| figure (ms) | 1 band | {b} bands | ratio {b}/1 |")
     print("| --- | ---: | ---: | ---: |")
     rows = [
-        ("rectify + match, median", [x + y for x, y in zip(stages[1]["rectify"], stages[1]["match"], strict=True)],
-         [x + y for x, y in zip(stages[b]["rectify"], stages[b]["match"], strict=True)]),
+        (
+            "rectify + match, median",
+            [x + y for x, y in zip(stages[1]["rectify"], stages[1]["match"], strict=True)],
+            [x + y for x, y in zip(stages[b]["rectify"], stages[b]["match"], strict=True)],
+        ),
         ("split..encode wall, median", wall[1], wall[b]),
         ("split..encode wall, p95", wall[1], wall[b]),
         ("worker thread CPU per frame, median", cpu[1], cpu[b]),

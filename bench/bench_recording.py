@@ -90,8 +90,17 @@ def realistic_maps(count: int = 8) -> list[bytes]:
     for k in range(count):
         scene = obstacle_scene(seed=k, boxes=((100 + 6 * k, 70, 90, 100, 32.0), (40, 150, 40, 40, 45.5)))
         disparity = bm.compute(scene.left, scene.right)
-        out.append(mapcodec.encode_map(disparity, sequence=k, capture_time=0.0, focal_px=230.0, baseline_m=0.06,
-                                       min_disparity=0, num_disparities=64))
+        out.append(
+            mapcodec.encode_map(
+                disparity,
+                sequence=k,
+                capture_time=0.0,
+                focal_px=230.0,
+                baseline_m=0.06,
+                min_disparity=0,
+                num_disparities=64,
+            )
+        )
     return out
 
 
@@ -149,8 +158,12 @@ def map_formats(maps: list[bytes], repeats: int = 300) -> list[tuple[str, float,
         img = np.nan_to_num(disparity * (255.0 / 64.0), nan=0.0).clip(0, 255).astype(np.uint8)
         ok, png = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
         assert ok
-        msg = {"timestamp": {"sec": 0, "nsec": 0}, "frame_id": "left", "format": "png",
-               "data": base64.b64encode(png.tobytes()).decode()}
+        msg = {
+            "timestamp": {"sec": 0, "nsec": 0},
+            "frame_id": "left",
+            "format": "png",
+            "data": base64.b64encode(png.tobytes()).decode(),
+        }
         size += len(json.dumps(msg).encode())
     results.append(("foxglove.CompressedImage PNG", (time.perf_counter() - t0) / n * 1e3, size / n))
     return results
@@ -160,9 +173,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--phase", type=float, default=4.0, help="seconds per phase")
     parser.add_argument("--rounds", type=int, default=6, help="number of rounds (one phase of each mode)")
-    parser.add_argument("--modes", default="off,tap,subscriber",
-                        help="comma-separated phases of a round: off, tap (the edge's --record), tap_plain (without "
-                             "stepping aside for the ticks), subscriber")
+    parser.add_argument(
+        "--modes",
+        default="off,tap,subscriber",
+        help="comma-separated phases of a round: off, tap (the edge's --record), tap_plain (without "
+        "stepping aside for the ticks), subscriber",
+    )
     parser.add_argument("--map-rate", type=float, default=60.0)
     parser.add_argument("--state-rate", type=float, default=100.0)
     args = parser.parse_args()
@@ -172,12 +188,14 @@ def main() -> int:
 
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    config = EdgeConfig.from_mapping({
-        "robot_id": ROBOT,
-        "edge": {"control_rate": 100.0, "state_rate": args.state_rate, "watchdog": 0.3},
-        "zenoh": {"listen": [endpoint], "multicast_scouting": False, "gossip_scouting": False},
-        "regulator": {"driver": "lag", "tau": 0.1},
-    })
+    config = EdgeConfig.from_mapping(
+        {
+            "robot_id": ROBOT,
+            "edge": {"control_rate": 100.0, "state_rate": args.state_rate, "watchdog": 0.3},
+            "zenoh": {"listen": [endpoint], "multicast_scouting": False, "gossip_scouting": False},
+            "regulator": {"driver": "lag", "tau": 0.1},
+        }
+    )
     service = EdgeService(config)
     ticks: list[float] = []
     service.start()
@@ -194,8 +212,15 @@ def main() -> int:
 
     service.loop.pacer.wait = timed_wait  # type: ignore[method-assign]
     total = len(modes) * args.rounds * args.phase + 3.0
-    console = subprocess.Popen([sys.executable, "-c", CONSOLE.format(
-        root=str(Path(__file__).resolve().parents[1]), endpoint=endpoint, robot=ROBOT, duration=total + 5.0)])
+    console = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            CONSOLE.format(
+                root=str(Path(__file__).resolve().parents[1]), endpoint=endpoint, robot=ROBOT, duration=total + 5.0
+            ),
+        ]
+    )
 
     maps = realistic_maps()
     stop = threading.Event()
@@ -240,9 +265,13 @@ def main() -> int:
                 cpu = time.process_time() - cpu0
                 wcpu = thread_cpu(native) - wcpu0
                 now = np.asarray(ticks[n0:])
-                row: dict[str, Any] = {"mode": mode, "recording": recording, "cpu": cpu / wall,
-                                       "writer_cpu": wcpu / wall,
-                                       "overruns": service.loop.pacer.overruns - overruns0}
+                row: dict[str, Any] = {
+                    "mode": mode,
+                    "recording": recording,
+                    "cpu": cpu / wall,
+                    "writer_cpu": wcpu / wall,
+                    "overruns": service.loop.pacer.overruns - overruns0,
+                }
                 err = np.abs(np.diff(now) - period)
                 late = np.asarray(lateness[l0:])
                 row["err_all"], row["late_all"] = err, np.clip(late, 0.0, None)
@@ -254,13 +283,21 @@ def main() -> int:
                     summary = RecordingSummary()
                     count = sum(1 for _ in read_recording(file, summary=summary))
                     size = file.stat().st_size
-                    row.update(messages=count, dropped=status["dropped"], file_mb_s=size / wall / 1e6,
-                               in_mb_s=status["bytes_in"] / wall / 1e6, complete=summary.complete)
+                    row.update(
+                        messages=count,
+                        dropped=status["dropped"],
+                        file_mb_s=size / wall / 1e6,
+                        in_mb_s=status["bytes_in"] / wall / 1e6,
+                        complete=summary.complete,
+                    )
                 rows.append(row)
-                print(f"round {r} {mode:10s} cpu {row['cpu'] * 100:5.1f} % "
-                      f"writer {row['writer_cpu'] * 100:4.1f} % period error p50/p99/max "
-                      f"{row['err'][0] * 1e3:.3f}/{row['err'][1] * 1e3:.3f}/{row['err'][2] * 1e3:.3f} ms "
-                      f"overruns {row['overruns']}", flush=True)
+                print(
+                    f"round {r} {mode:10s} cpu {row['cpu'] * 100:5.1f} % "
+                    f"writer {row['writer_cpu'] * 100:4.1f} % period error p50/p99/max "
+                    f"{row['err'][0] * 1e3:.3f}/{row['err'][1] * 1e3:.3f}/{row['err'][2] * 1e3:.3f} ms "
+                    f"overruns {row['overruns']}",
+                    flush=True,
+                )
     finally:
         stop.set()
         mapper.join(2.0)
@@ -276,43 +313,87 @@ def main() -> int:
         vals = [row[key] * 100 for row in rows if row["mode"] == mode]
         return f"{min(vals):.1f}-{max(vals):.1f}"
 
-    names = {"off": "off", "tap": "on: edge --record (in-process tap)",
-             "tap_plain": "on: tap, writer not stepping aside", "subscriber": "on: subscriber on the edge's session"}
+    names = {
+        "off": "off",
+        "tap": "on: edge --record (in-process tap)",
+        "tap_plain": "on: tap, writer not stepping aside",
+        "subscriber": "on: subscriber on the edge's session",
+    }
     off_cpu = median("cpu", "off")
     print()
     print(f"## Recording (bench/bench_recording.py, {args.rounds} x ({', '.join(modes)}), {args.phase:g} s each)")
     print()
-    print(f"Edge at 100 Hz control, state at {args.state_rate:.0f} Hz, {args.map_rate:.0f} maps/s of "
-          f"{np.mean([len(m) for m in maps]) / 1e3:.1f} kB (320x240, mapcodec default), a console at 50 Hz "
-          "in a subprocess.")
+    print(
+        f"Edge at 100 Hz control, state at {args.state_rate:.0f} Hz, {args.map_rate:.0f} maps/s of "
+        f"{np.mean([len(m) for m in maps]) / 1e3:.1f} kB (320x240, mapcodec default), a console at 50 Hz "
+        "in a subprocess."
+    )
     print()
-    print("CPU: medians over the phases (range). Timing: every tick of all phases of a mode pooled. Lateness: "
-          "tick start minus the pacer's deadline for it (t0 + k T). Ratios in brackets: on/off.")
+    print(
+        "CPU: medians over the phases (range). Timing: every tick of all phases of a mode pooled. Lateness: "
+        "tick start minus the pacer's deadline for it (t0 + k T). Ratios in brackets: on/off."
+    )
     print()
     print("| figure | " + " | ".join(names[m] for m in modes) + " |")
     print("| --- |" + " ---: |" * len(modes))
-    cells = [f"{median('cpu', m) * 100:.1f} ({spread('cpu', m)})"
-             + ("" if m == "off" else f", +{(median('cpu', m) - off_cpu) * 100:.1f} points") for m in modes]
+    cells = [
+        f"{median('cpu', m) * 100:.1f} ({spread('cpu', m)})"
+        + ("" if m == "off" else f", +{(median('cpu', m) - off_cpu) * 100:.1f} points")
+        for m in modes
+    ]
     print("| edge process CPU (% of one core) | " + " | ".join(cells) + " |")
-    print("| recorder writer thread CPU (% of one core) | " + " | ".join(
-        "-" if m == "off" else f"{median('writer_cpu', m) * 100:.2f} ({spread('writer_cpu', m)})" for m in modes)
-        + " |")
+    print(
+        "| recorder writer thread CPU (% of one core) | "
+        + " | ".join(
+            "-" if m == "off" else f"{median('writer_cpu', m) * 100:.2f} ({spread('writer_cpu', m)})" for m in modes
+        )
+        + " |"
+    )
     for label, key in (("period error", "err_all"), ("tick lateness after its deadline", "late_all")):
         pooled = {m: np.concatenate([row[key] for row in rows if row["mode"] == m]) for m in modes}
         for name, q in (("p50", 50.0), ("p99", 99.0), ("p99.9", 99.9)):
             values = {m: float(np.percentile(pooled[m], q)) * 1e3 for m in modes}
-            print(f"| {label} {name} (ms) | " + " | ".join(
-                f"{values[m]:.3f}" + ("" if m == "off" or values["off"] <= 0 else f" ({values[m] / values['off']:.2f})")
-                for m in modes) + " |")
-        print(f"| {label} > 1 ms (% of ticks) | " + " | ".join(
-            f"{float(np.mean(pooled[m] > 1e-3)) * 100:.2f}" for m in modes) + " |")
+            print(
+                f"| {label} {name} (ms) | "
+                + " | ".join(
+                    f"{values[m]:.3f}"
+                    + ("" if m == "off" or values["off"] <= 0 else f" ({values[m] / values['off']:.2f})")
+                    for m in modes
+                )
+                + " |"
+            )
+        print(
+            f"| {label} > 1 ms (% of ticks) | "
+            + " | ".join(f"{float(np.mean(pooled[m] > 1e-3)) * 100:.2f}" for m in modes)
+            + " |"
+        )
     print("| overruns per phase | " + " | ".join(f"{median('overruns', m):.1f}" for m in modes) + " |")
-    print("| messages recorded per phase | " + " | ".join("" if m == "off" else (
-        f"{np.mean([r['messages'] for r in rows if r['mode'] == m]):.0f} "
-        f"(dropped {sum(r['dropped'] for r in rows if r['mode'] == m)})") for m in modes) + " |")
-    print("| file written / handed to the writer (MB/s) | " + " | ".join("" if m == "off" else (
-        f"{np.mean([r['file_mb_s'] for r in rows if r['mode'] == m]):.3f} / "
-        f"{np.mean([r['in_mb_s'] for r in rows if r['mode'] == m]):.3f}") for m in modes) + " |")
+    print(
+        "| messages recorded per phase | "
+        + " | ".join(
+            ""
+            if m == "off"
+            else (
+                f"{np.mean([r['messages'] for r in rows if r['mode'] == m]):.0f} "
+                f"(dropped {sum(r['dropped'] for r in rows if r['mode'] == m)})"
+            )
+            for m in modes
+        )
+        + " |"
+    )
+    print(
+        "| file written / handed to the writer (MB/s) | "
+        + " | ".join(
+            ""
+            if m == "off"
+            else (
+                f"{np.mean([r['file_mb_s'] for r in rows if r['mode'] == m]):.3f} / "
+                f"{np.mean([r['in_mb_s'] for r in rows if r['mode'] == m]):.3f}"
+            )
+            for m in modes
+        )
+        + " |"
+    )
     print()
     print(f"Map formats (recorder work per map on one core, {args.map_rate:.0f} maps/s):")
     print()
@@ -321,8 +402,10 @@ def main() -> int:
     for name, ms, nbytes in map_formats(maps):
         print(f"| {name} | {ms:.3f} | {ms * args.map_rate / 10:.1f} % | {nbytes / 1e3:.1f} |")
     print()
-    print(f"Reproduce: .venv/bin/python bench/bench_recording.py --phase {args.phase:g} --rounds {args.rounds} "
-          f"--modes {','.join(modes)}")
+    print(
+        f"Reproduce: .venv/bin/python bench/bench_recording.py --phase {args.phase:g} --rounds {args.rounds} "
+        f"--modes {','.join(modes)}"
+    )
     return 0
 
 

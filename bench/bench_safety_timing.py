@@ -54,9 +54,13 @@ def console_main(port: int, repeat: int) -> int:
     conf.insert_json5("connect/timeout_ms", "-1")
     with zenoh.open(conf) as session:
         token = session.liveliness().declare_token(keys.console_liveliness(ROBOT, "op1"))  # kept: GC undeclares
-        pub = session.declare_publisher(keys.intent(ROBOT, "op1"), encoding="application/msgpack", express=True,
-                                        priority=zenoh.Priority.REAL_TIME,
-                                        congestion_control=zenoh.CongestionControl.DROP)
+        pub = session.declare_publisher(
+            keys.intent(ROBOT, "op1"),
+            encoding="application/msgpack",
+            express=True,
+            priority=zenoh.Priority.REAL_TIME,
+            congestion_control=zenoh.CongestionControl.DROP,
+        )
         epoch, seq = random.randrange(2**32), 0
 
         def send(seconds: float, **fields: Any) -> float:
@@ -65,8 +69,9 @@ def console_main(port: int, repeat: int) -> int:
             last = time.monotonic()
             while time.monotonic() < end:
                 last = time.monotonic()
-                pub.put(encode_intent(Intent(seq=seq, sent=last, console_id="op1", epoch=epoch, control="take",
-                                             **fields)))
+                pub.put(
+                    encode_intent(Intent(seq=seq, sent=last, console_id="op1", epoch=epoch, control="take", **fields))
+                )
                 seq += 1
                 time.sleep(0.02)
             return last
@@ -109,12 +114,19 @@ def main() -> int:
     from tests.support import free_port
 
     port = free_port()
-    config = EdgeConfig.from_mapping({
-        "robot_id": ROBOT, "regulator": {"driver": "lag"},
-        "edge": {"control_rate": 100.0, "watchdog": 0.3, "lease_timeout": 1.0, "max_intent_delay": 0.0},
-        "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "multicast_scouting": False, "gossip_scouting": False,
-                  "link_lease": 1.0},
-    })
+    config = EdgeConfig.from_mapping(
+        {
+            "robot_id": ROBOT,
+            "regulator": {"driver": "lag"},
+            "edge": {"control_rate": 100.0, "watchdog": 0.3, "lease_timeout": 1.0, "max_intent_delay": 0.0},
+            "zenoh": {
+                "listen": [f"tcp/127.0.0.1:{port}"],
+                "multicast_scouting": False,
+                "gossip_scouting": False,
+                "link_lease": 1.0,
+            },
+        }
+    )
     service = EdgeService(config)
     service.start()
     loop = service.loop
@@ -126,12 +138,24 @@ def main() -> int:
     def hook(report: TickReport) -> None:
         at_rest = bool(np.allclose(report.commanded, rest))
         with lock:
-            ticks.append((time.monotonic(), report.safety, report.watchdog_tripped, loop.estop.latched,
-                          loop.lease.holder, at_rest))
+            ticks.append(
+                (
+                    time.monotonic(),
+                    report.safety,
+                    report.watchdog_tripped,
+                    loop.estop.latched,
+                    loop.lease.holder,
+                    at_rest,
+                )
+            )
 
     loop.tick_hook = hook
-    console = subprocess.Popen([sys.executable, __file__, "--console", str(port), "--repeat", str(args.repeat)],
-                               stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    console = subprocess.Popen(
+        [sys.executable, __file__, "--console", str(port), "--repeat", str(args.repeat)],
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
     events: dict[str, list[float]] = {}
     frozen = thawed = 0.0
     assert console.stdout is not None

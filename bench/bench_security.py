@@ -71,27 +71,63 @@ class Setup:
         self.endpoint = f"{scheme}/{host}:{free_port()}"
         self.certs = tmp / "certs"
         if auth == "tls" and not (self.certs / "ca.pem").exists():
-            subprocess.run(["bash", str(ROOT / "deploy/tls/make-dev-certs.sh"), str(self.certs), "router",
-                            *self.robots, *self.ops], check=True, capture_output=True)
-        policy = ['match = "cert_common_names"' if auth == "tls" else 'match = "usernames"', "[robots]",
-                  *(f'{r} = "{r}"' for r in self.robots), "[operators]",
-                  *(f'{o} = ["{r}"]' for o, r in zip(self.ops, self.robots, strict=True))]
+            subprocess.run(
+                [
+                    "bash",
+                    str(ROOT / "deploy/tls/make-dev-certs.sh"),
+                    str(self.certs),
+                    "router",
+                    *self.robots,
+                    *self.ops,
+                ],
+                check=True,
+                capture_output=True,
+            )
+        policy = [
+            'match = "cert_common_names"' if auth == "tls" else 'match = "usernames"',
+            "[robots]",
+            *(f'{r} = "{r}"' for r in self.robots),
+            "[operators]",
+            *(f'{o} = ["{r}"]' for o, r in zip(self.ops, self.robots, strict=True)),
+        ]
         self.policy = tmp / f"access-{auth}.toml"
         self.policy.write_text("\n".join(policy) + "\n")
         (tmp / "passwords.txt").write_text("".join(f"{u}:{p}\n" for u, p in self.passwords.items()))
 
     def router_args(self) -> list[str]:
-        args = [*TETRA, "router", "--listen", self.endpoint, "--set", "scouting/gossip/enabled=false",
-                "--set", "scouting/multicast/enabled=false"]
+        args = [
+            *TETRA,
+            "router",
+            "--listen",
+            self.endpoint,
+            "--set",
+            "scouting/gossip/enabled=false",
+            "--set",
+            "scouting/multicast/enabled=false",
+        ]
         if self.auth == "usrpwd":
-            args += ["--config", str(ROOT / "deploy/zenoh/router-secure.json5"), "--policy", str(self.policy),
-                     "--set", f"transport/auth/usrpwd/dictionary_file={json.dumps(str(self.tmp / 'passwords.txt'))}"]
+            args += [
+                "--config",
+                str(ROOT / "deploy/zenoh/router-secure.json5"),
+                "--policy",
+                str(self.policy),
+                "--set",
+                f"transport/auth/usrpwd/dictionary_file={json.dumps(str(self.tmp / 'passwords.txt'))}",
+            ]
         elif self.auth == "tls":
             c = self.certs
-            args += ["--config", str(ROOT / "deploy/zenoh/router-tls.json5"), "--policy", str(self.policy),
-                     "--set", f"transport/link/tls/root_ca_certificate={json.dumps(str(c / 'ca.pem'))}",
-                     "--set", f"transport/link/tls/listen_private_key={json.dumps(str(c / 'router.key'))}",
-                     "--set", f"transport/link/tls/listen_certificate={json.dumps(str(c / 'router.pem'))}"]
+            args += [
+                "--config",
+                str(ROOT / "deploy/zenoh/router-tls.json5"),
+                "--policy",
+                str(self.policy),
+                "--set",
+                f"transport/link/tls/root_ca_certificate={json.dumps(str(c / 'ca.pem'))}",
+                "--set",
+                f"transport/link/tls/listen_private_key={json.dumps(str(c / 'router.key'))}",
+                "--set",
+                f"transport/link/tls/listen_certificate={json.dumps(str(c / 'router.pem'))}",
+            ]
         return args
 
     def client_json(self, identity: str) -> dict[str, Any]:
@@ -100,11 +136,18 @@ class Setup:
             transport["auth"] = {"usrpwd": {"user": identity, "password": self.passwords[identity]}}
         elif self.auth == "tls":
             c = self.certs
-            transport["link"]["tls"] = {"root_ca_certificate": str(c / "ca.pem"), "enable_mtls": True,
-                                        "connect_private_key": str(c / f"{identity}.key"),
-                                        "connect_certificate": str(c / f"{identity}.pem")}
-        return {"mode": "client", "connect": {"endpoints": [self.endpoint]},
-                "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}, "transport": transport}
+            transport["link"]["tls"] = {
+                "root_ca_certificate": str(c / "ca.pem"),
+                "enable_mtls": True,
+                "connect_private_key": str(c / f"{identity}.key"),
+                "connect_certificate": str(c / f"{identity}.pem"),
+            }
+        return {
+            "mode": "client",
+            "connect": {"endpoints": [self.endpoint]},
+            "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+            "transport": transport,
+        }
 
     def edge_toml(self, robot: str) -> Path:
         zconf = self.tmp / f"{self.auth}-{robot}.json5"
@@ -113,7 +156,8 @@ class Setup:
         path.write_text(
             f'robot_id = "{robot}"\n[edge]\ncontrol_rate = 100.0\nstate_rate = 100.0\nmax_intent_delay = 0.0\n'
             f'[zenoh]\nmode = "client"\nconfig_file = "{zconf}"\nconnect = ["{self.endpoint}"]\n'
-            f'multicast_scouting = false\ngossip_scouting = false\n[regulator]\ndriver = "lag"\n')
+            f'multicast_scouting = false\ngossip_scouting = false\n[regulator]\ndriver = "lag"\n'
+        )
         return path
 
     def session_config(self, identity: str) -> Any:
@@ -136,9 +180,13 @@ class Console:
         self._lock = threading.Lock()
         self.session.declare_subscriber(keys.state(self.robot), self._on_state)
         self.token = self.session.liveliness().declare_token(keys.console_liveliness(self.robot, self.id))
-        self.pub = self.session.declare_publisher(keys.intent(self.robot, self.id), encoding="application/msgpack",
-                                                  express=True, congestion_control=zenoh.CongestionControl.DROP,
-                                                  priority=zenoh.Priority.REAL_TIME)
+        self.pub = self.session.declare_publisher(
+            keys.intent(self.robot, self.id),
+            encoding="application/msgpack",
+            express=True,
+            congestion_control=zenoh.CongestionControl.DROP,
+            priority=zenoh.Priority.REAL_TIME,
+        )
         self.seq = 0
         self.holding = False
 
@@ -151,8 +199,12 @@ class Console:
         echo = state.intent
         with self._lock:
             self.holding = state.safety.lease_holder == self.id
-            if echo is not None and echo.console_id == self.id and echo.epoch == self.epoch \
-                    and echo.seq not in self._seen:
+            if (
+                echo is not None
+                and echo.console_id == self.id
+                and echo.epoch == self.epoch
+                and echo.seq not in self._seen
+            ):
                 self._seen.add(echo.seq)
                 self.rtts.append((now, now - echo.sent))
 
@@ -175,12 +227,21 @@ def drive(consoles: list[Console], seconds: float) -> tuple[float, float]:
     return start, time.monotonic()
 
 
-def phase(setup: Setup, robots: int, seconds: float, router: subprocess.Popen[bytes], stack: ExitStack,
-          edges: dict[str, subprocess.Popen[bytes]]) -> dict[str, Any]:
+def phase(
+    setup: Setup,
+    robots: int,
+    seconds: float,
+    router: subprocess.Popen[bytes],
+    stack: ExitStack,
+    edges: dict[str, subprocess.Popen[bytes]],
+) -> dict[str, Any]:
     for robot in setup.robots[:robots]:
         if robot not in edges:
-            edges[robot] = subprocess.Popen([*TETRA, "edge", "--config", str(setup.edge_toml(robot))],
-                                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            edges[robot] = subprocess.Popen(
+                [*TETRA, "edge", "--config", str(setup.edge_toml(robot))],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
     consoles = [Console(setup, i, stack) for i in range(robots)]
     deadline = time.monotonic() + 180  # edges start slowly on a loaded machine: wait for each robot's token
     for console in consoles:
@@ -200,8 +261,13 @@ def phase(setup: Setup, robots: int, seconds: float, router: subprocess.Popen[by
     rtts = np.array([rtt for c in consoles for (t, rtt) in c.rtts if start <= t <= end + 0.1]) * 1e3
     for console in consoles:
         console.token.undeclare()
-    return {"robots": robots, "samples": int(rtts.size), "p50_ms": float(np.percentile(rtts, 50)),
-            "p99_ms": float(np.percentile(rtts, 99)), "router_cpu_percent": 100.0 * (cpu1 - cpu0) / (end - start)}
+    return {
+        "robots": robots,
+        "samples": int(rtts.size),
+        "p50_ms": float(np.percentile(rtts, 50)),
+        "p99_ms": float(np.percentile(rtts, 99)),
+        "router_cpu_percent": 100.0 * (cpu1 - cpu0) / (end - start),
+    }
 
 
 def run(auth: str, robot_counts: list[int], seconds: float, tmp: Path, n: int) -> list[dict[str, Any]]:
@@ -247,8 +313,10 @@ def main() -> int:
     print(f"load average at start: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} (2 cores)")
     print(f"{'router':<8} {'robots':>6} {'samples':>8} {'p50 ms':>8} {'p99 ms':>8} {'router CPU %':>13}")
     for r in results:
-        print(f"{r['auth']:<8} {r['robots']:>6} {r['samples']:>8} {r['p50_ms']:>8.2f} {r['p99_ms']:>8.2f} "
-              f"{r['router_cpu_percent']:>13.1f}")
+        print(
+            f"{r['auth']:<8} {r['robots']:>6} {r['samples']:>8} {r['p50_ms']:>8.2f} {r['p99_ms']:>8.2f} "
+            f"{r['router_cpu_percent']:>13.1f}"
+        )
     return 0
 
 

@@ -73,9 +73,11 @@ def main(argv: list[str] | None = None) -> int:
     physics = SimConfig(world=args.world)
     import mujoco
 
-    print(f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '(unset)')}, MuJoCo {mujoco.__version__}, "
-          f"world {args.world}, {args.repeats} runs of {args.seconds:g} s, {os.cpu_count()} cores, "
-          f"load average {os.getloadavg()[0]:.1f} at start")
+    print(
+        f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '(unset)')}, MuJoCo {mujoco.__version__}, "
+        f"world {args.world}, {args.repeats} runs of {args.seconds:g} s, {os.cpu_count()} cores, "
+        f"load average {os.getloadavg()[0]:.1f} at start"
+    )
 
     rtf: dict[str, list[float]] = {m: [] for m in LIMB_MODELS}
     cpu_rtf: dict[str, list[float]] = {m: [] for m in LIMB_MODELS}
@@ -86,13 +88,17 @@ def main(argv: list[str] | None = None) -> int:
             rtf[model].append(args.seconds / wall)
             cpu_rtf[model].append(args.seconds / crawl.cpu)  # type: ignore[attr-defined]
     for model in LIMB_MODELS:
-        print(f"physics only, {model:9s}: {statistics.median(rtf[model]):6.1f} x real time "
-              f"(min {min(rtf[model]):.1f}, max {max(rtf[model]):.1f}; goal >= 5); per CPU second "
-              f"{statistics.median(cpu_rtf[model]):.1f} x (min {min(cpu_rtf[model]):.1f})")
+        print(
+            f"physics only, {model:9s}: {statistics.median(rtf[model]):6.1f} x real time "
+            f"(min {min(rtf[model]):.1f}, max {max(rtf[model]):.1f}; goal >= 5); per CPU second "
+            f"{statistics.median(cpu_rtf[model]):.1f} x (min {min(cpu_rtf[model]):.1f})"
+        )
     ratios = [c / s for c, s in zip(rtf["compliant"], rtf["servo"], strict=True)]
     cpu_ratios = [c / s for c, s in zip(cpu_rtf["compliant"], cpu_rtf["servo"], strict=True)]
-    print(f"compliant / servo:       {statistics.median(ratios):6.2f} wall, {statistics.median(cpu_ratios):.2f} CPU "
-          "(medians of the paired runs)")
+    print(
+        f"compliant / servo:       {statistics.median(ratios):6.2f} wall, {statistics.median(cpu_ratios):.2f} CPU "
+        "(medians of the paired runs)"
+    )
     if args.physics_only:
         print(f"load average {os.getloadavg()[0]:.1f} at the end")
         print(f"reproduce: MUJOCO_GL=egl .venv/bin/python bench/bench_sim.py --world {args.world} --physics-only")
@@ -116,10 +122,14 @@ def main(argv: list[str] | None = None) -> int:
                 render_only.append(n / (time.perf_counter() - t0))
             finally:
                 renderer.close()
-        print(f"{model:9s} physics + stereo @ {args.fps:g} fps: {statistics.median(rtf_r):6.2f} x real time, "
-              f"{statistics.median(fps_r):.1f} stereo frames per wall second (goal >= 10)")
-        print(f"{model:9s} stereo rendering alone: {statistics.median(render_only):6.1f} stereo frames/s "
-              f"({1000 / statistics.median(render_only):.0f} ms per 2 x {cam.width}x{cam.height})")
+        print(
+            f"{model:9s} physics + stereo @ {args.fps:g} fps: {statistics.median(rtf_r):6.2f} x real time, "
+            f"{statistics.median(fps_r):.1f} stereo frames per wall second (goal >= 10)"
+        )
+        print(
+            f"{model:9s} stereo rendering alone: {statistics.median(render_only):6.1f} stereo frames/s "
+            f"({1000 / statistics.median(render_only):.0f} ms per 2 x {cam.width}x{cam.height})"
+        )
 
     sim = Simulation(robot, physics, threaded=True)
     sim.set_pressures(sim.rest_pressures)

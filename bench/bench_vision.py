@@ -93,8 +93,10 @@ def floor_ab(args: argparse.Namespace, section: dict[str, object], folder: Path)
                 floor_ms.extend(list(worker._stage_ms["floor"])[5:])
     load1 = os.getloadavg()[0]
     on, off = statistics.median(times[True]), statistics.median(times[False])
-    print(f"# floor removal A/B, {args.seconds:.0f} s real-time replay at {args.fps:.0f} fps in {segments} "
-          f"alternating segments, 320x240 per eye (floor scenes with boxes)")
+    print(
+        f"# floor removal A/B, {args.seconds:.0f} s real-time replay at {args.fps:.0f} fps in {segments} "
+        f"alternating segments, 320x240 per eye (floor scenes with boxes)"
+    )
     print("| pipeline (split..publish) | with floor removal | without | added |")
     print("| --- | ---: | ---: | ---: |")
     print(f"| median ms | {on:.3f} | {off:.3f} | {on - off:+.3f} |")
@@ -102,8 +104,10 @@ def floor_ab(args: argparse.Namespace, section: dict[str, object], folder: Path)
     print(f"| frames | {len(times[True])} | {len(times[False])} | |")
     print(f"\nfloor stage alone: median {statistics.median(floor_ms):.3f} ms, p95 {pct(floor_ms, 95):.3f} ms")
     print(f"machine: {os.cpu_count()} cores, 1-min load average {load0:.2f} at start, {load1:.2f} at end")
-    print(f"\nreproduce: nice -n 10 .venv/bin/python bench/bench_vision.py --floor-ab --seconds {args.seconds:g} "
-          f"--segments {segments}")
+    print(
+        f"\nreproduce: nice -n 10 .venv/bin/python bench/bench_vision.py --floor-ab --seconds {args.seconds:g} "
+        f"--segments {segments}"
+    )
     return 0
 
 
@@ -119,15 +123,17 @@ def floor_ab_cpu(args: argparse.Namespace, section: dict[str, object], frames: l
     cpu: dict[bool, list[float]] = {True: [], False: []}
     load0 = os.getloadavg()[0]
     for rep in range(args.repeats):
-        for on in ((True, False) if rep % 2 == 0 else (False, True)):
+        for on in (True, False) if rep % 2 == 0 else (False, True):
             for i, image in enumerate(frames):
                 t0 = time.thread_time()
                 workers[on].process(Frame(image, time.monotonic(), i, 0))
                 cpu[on].append((time.thread_time() - t0) * 1e3)
     on, off = statistics.median(cpu[True]), statistics.median(cpu[False])
     floor = statistics.median(list(workers[True]._stage_ms["floor"]))
-    print(f"# floor removal A/B in CPU time per frame ({args.repeats} alternating passes over {len(frames)} floor "
-          f"scenes, one thread; 1-min load {load0:.1f} -> {os.getloadavg()[0]:.1f})")
+    print(
+        f"# floor removal A/B in CPU time per frame ({args.repeats} alternating passes over {len(frames)} floor "
+        f"scenes, one thread; 1-min load {load0:.1f} -> {os.getloadavg()[0]:.1f})"
+    )
     print("| CPU ms per frame (split..publish) | with floor removal | without | added |")
     print("| --- | ---: | ---: | ---: |")
     print(f"| median | {on:.3f} | {off:.3f} | {on - off:+.3f} ({100 * (on - off) / off:+.0f} %) |")
@@ -191,10 +197,16 @@ def main() -> int:
     parser.add_argument("--codec", default=None)
     parser.add_argument("--scale", type=int, default=None, help="map disparity scale, codes per px")
     parser.add_argument("--scenes", type=int, default=60)
-    parser.add_argument("--flat-scenes", action="store_true",
-                        help="the older fronto-parallel scenes instead of the robot's view of the floor")
-    parser.add_argument("--floor-ab", action="store_true",
-                        help="measure the added cost of floor removal (with/without, alternating segments)")
+    parser.add_argument(
+        "--flat-scenes",
+        action="store_true",
+        help="the older fronto-parallel scenes instead of the robot's view of the floor",
+    )
+    parser.add_argument(
+        "--floor-ab",
+        action="store_true",
+        help="measure the added cost of floor removal (with/without, alternating segments)",
+    )
     parser.add_argument("--segments", type=int, default=6, help="--floor-ab: alternating segments")
     parser.add_argument("--cpu", action="store_true", help="--floor-ab: in CPU time, frame by frame")
     parser.add_argument("--repeats", type=int, default=6, help="--floor-ab --cpu: alternating passes")
@@ -306,8 +318,10 @@ def main() -> int:
     folder.cleanup()
 
     kind = "fronto-parallel" if args.flat_scenes else "floor"
-    print(f"# vision pipeline, {args.seconds:.0f} s real-time replay at {args.fps:.0f} fps, 320x240 per eye, "
-          f"{kind} scenes, floor removal {'on' if config.floor_removal else 'off'}")
+    print(
+        f"# vision pipeline, {args.seconds:.0f} s real-time replay at {args.fps:.0f} fps, 320x240 per eye, "
+        f"{kind} scenes, floor removal {'on' if config.floor_removal else 'off'}"
+    )
     block = config.sgbm_block_size if config.matcher == "sgbm" else config.block_size
     print(f"calibration: {status['calibration']} (rectifier remaps: {not w._rectifiers[(320, 240)][0].identity})")
     print(f"matcher {config.matcher} (block {block}, {config.num_disparities} disparities), codec "
@@ -321,12 +335,18 @@ def main() -> int:
     print(f"| pipeline (split..publish) | {statistics.median(total):.3f} | {pct(total, 95):.3f} |")
     print(f"| pipeline CPU time of the worker thread | {statistics.median(cpu_ms):.3f} | {pct(cpu_ms, 95):.3f} |")
     print()
-    print(f"sustained: {published / wall:.1f} maps/s published over {wall:.1f} s ({published} maps); camera drops "
-          f"{cam['drops']} of {cam['position']} frames ({100 * cam['drops'] / max(1, cam['position']):.2f} %)")
-    print(f"CPU: vision worker thread {100 * worker_cpu / wall:.1f} % of one core; whole process {100 * cpu:.1f} % "
-          "(pipeline, camera, Zenoh both sides, console-side decode)")
-    print(f"machine: {os.cpu_count()} cores, 1-min load average {load0:.2f} at start, {load1:.2f} at end "
-          "(other processes compete for the cores when it exceeds about 1)")
+    print(
+        f"sustained: {published / wall:.1f} maps/s published over {wall:.1f} s ({published} maps); camera drops "
+        f"{cam['drops']} of {cam['position']} frames ({100 * cam['drops'] / max(1, cam['position']):.2f} %)"
+    )
+    print(
+        f"CPU: vision worker thread {100 * worker_cpu / wall:.1f} % of one core; whole process {100 * cpu:.1f} % "
+        "(pipeline, camera, Zenoh both sides, console-side decode)"
+    )
+    print(
+        f"machine: {os.cpu_count()} cores, 1-min load average {load0:.2f} at start, {load1:.2f} at end "
+        "(other processes compete for the cores when it exceeds about 1)"
+    )
     print(f"bytes per map: mean {np.mean(sizes):,.0f}, median {np.median(sizes):,.0f}, max {np.max(sizes):,.0f} "
           f"(raw 16-bit 153,600: {153600 / np.mean(sizes):.1f}x smaller)")  # fmt: skip
     print(f"console decode: median {statistics.median(decode_ms):.3f} ms, p99 {pct(decode_ms, 99):.3f} ms; "

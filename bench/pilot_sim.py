@@ -378,8 +378,10 @@ def run_scripted(world: str, seed: int) -> RunResult:
 
 def summarise(results: list[RunResult]) -> None:
     print()
-    print("| world | driver | runs | success | collisions (runs with one) | tip contacts | topples | "
-          "time to goal s (median, max) | final distance m (median) | backoffs | remaps |")
+    print(
+        "| world | driver | runs | success | collisions (runs with one) | tip contacts | topples | "
+        "time to goal s (median, max) | final distance m (median) | backoffs | remaps |"
+    )
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for world in GOALS:
         for kind in ("pilot", "scripted"):
@@ -388,11 +390,13 @@ def summarise(results: list[RunResult]) -> None:
                 continue
             ok = [r.time_to_goal for r in rs if r.time_to_goal is not None]
             times = f"{np.median(ok):.0f}, {max(ok):.0f}" if ok else "-"
-            print(f"| {world} | {kind} | {len(rs)} | {sum(r.success for r in rs)}/{len(rs)} | "
-                  f"{sum(r.collisions for r in rs)} ({sum(r.collisions > 0 for r in rs)}) | "
-                  f"{sum(r.tip_contacts for r in rs)} | {sum(r.topples for r in rs)} | {times} | "
-                  f"{np.median([r.final_distance for r in rs]):.2f} | {sum(r.backoffs for r in rs)} | "
-                  f"{sum(r.remaps for r in rs)} |")
+            print(
+                f"| {world} | {kind} | {len(rs)} | {sum(r.success for r in rs)}/{len(rs)} | "
+                f"{sum(r.collisions for r in rs)} ({sum(r.collisions > 0 for r in rs)}) | "
+                f"{sum(r.tip_contacts for r in rs)} | {sum(r.topples for r in rs)} | {times} | "
+                f"{np.median([r.final_distance for r in rs]):.2f} | {sum(r.backoffs for r in rs)} | "
+                f"{sum(r.remaps for r in rs)} |"
+            )
 
 
 def plot(results: list[RunResult], out_dir: Path) -> None:
@@ -428,8 +432,11 @@ def plot(results: list[RunResult], out_dir: Path) -> None:
         from console.trail import cycle_means
 
         for r in rs:  # cycle-averaged (the hub sways about 5 cm within each 2 s crawl cycle)
-            means = [r.path[0], *cycle_means([(0.5 * i, x, y) for i, (x, y) in enumerate(r.path)], 2.0), r.path[-1]] \
-                if r.path else []
+            means = (
+                [r.path[0], *cycle_means([(0.5 * i, x, y) for i, (x, y) in enumerate(r.path)], 2.0), r.path[-1]]
+                if r.path
+                else []
+            )
             xs, ys = zip(*means, strict=True) if means else ((), ())
             colour = ("tab:blue" if r.success else "tab:red") if r.kind == "pilot" else "tab:orange"
             ax.plot(xs, ys, color=colour, lw=1.0, alpha=0.8, ls="-" if r.kind == "pilot" else "--")
@@ -467,12 +474,15 @@ def cmd_pilot(args: argparse.Namespace) -> None:
             for kind in args.kinds.split(","):
                 r = run_pilot(world, seed, args.vision_hz) if kind == "pilot" else run_scripted(world, seed)
                 results.append(r)
-                print(f"{world} {kind} seed {seed}: start ({r.start[0]:+.3f}, {r.start[1]:+.3f}, "
-                      f"{math.degrees(r.start[2]):+.1f} deg) friction {r.friction:.3f} stiffness {r.stiffness:.2f}: "
-                      f"{'reached' if r.success else 'not reached'}"
-                      f"{f' in {r.time_to_goal:.0f} s' if r.time_to_goal else ''}, final {r.final_distance:.2f} m, "
-                      f"collisions {r.collisions}, tip contacts {r.tip_contacts}, topples {r.topples}, "
-                      f"backoffs {r.backoffs}, guard stops {r.guard_stops}, wall {r.wall_s:.0f} s", flush=True)
+                print(
+                    f"{world} {kind} seed {seed}: start ({r.start[0]:+.3f}, {r.start[1]:+.3f}, "
+                    f"{math.degrees(r.start[2]):+.1f} deg) friction {r.friction:.3f} stiffness {r.stiffness:.2f}: "
+                    f"{'reached' if r.success else 'not reached'}"
+                    f"{f' in {r.time_to_goal:.0f} s' if r.time_to_goal else ''}, final {r.final_distance:.2f} m, "
+                    f"collisions {r.collisions}, tip contacts {r.tip_contacts}, topples {r.topples}, "
+                    f"backoffs {r.backoffs}, guard stops {r.guard_stops}, wall {r.wall_s:.0f} s",
+                    flush=True,
+                )
                 if args.json:
                     Path(args.json).write_text(json.dumps([r.__dict__ for r in results], indent=0))
     summarise(results)
@@ -485,8 +495,10 @@ def cmd_guard(args: argparse.Namespace) -> None:
     face = 1.40 - 0.12
     print(f"# speed guard: approach to the crate obstacle2 (face at x = {face} m) from hub x = {face - 1.0:.2f} m, "
           f"{args.seconds:g} s each, vision {args.vision_hz:g} Hz")  # fmt: skip
-    print("| stick y | guard | stopped | hub to face at rest (m) | foremost tip to face (m) | guard's distance (m) | "
-          "contacts with the crate |")
+    print(
+        "| stick y | guard | stopped | hub to face at rest (m) | foremost tip to face (m) | guard's distance (m) | "
+        "contacts with the crate |"
+    )
     print("| ---: | --- | --- | ---: | ---: | ---: | ---: |")
     for stick, assist in [*((s, True) for s in args.sticks), (0.12, False)]:
         # y = -0.55: the crate (y -0.57..-0.33) is in the robot's corridor (half width 0.22 m), the gap's right
@@ -502,8 +514,11 @@ def cmd_guard(args: argparse.Namespace) -> None:
             status = rig.loop.assist.status(rig.now) if rig.loop.assist is not None else None
             contact = rig.collisions + rig.tip_contacts
             guard_m = f"{status.obstacle_m:.3f}" if status is not None and status.obstacle_m is not None else "-"
-            print(f"| {stick:.3f} | {'on' if assist else 'off'} | {'yes' if stopped else 'no'} | {face - hub:.3f} | "
-                  f"{face - tip:.3f} | {guard_m} | {contact} |", flush=True)
+            print(
+                f"| {stick:.3f} | {'on' if assist else 'off'} | {'yes' if stopped else 'no'} | {face - hub:.3f} | "
+                f"{face - tip:.3f} | {guard_m} | {contact} |",
+                flush=True,
+            )
         finally:
             rig.close()
 
@@ -529,9 +544,12 @@ def cmd_carpet(args: argparse.Namespace) -> None:
                     stops += 1
                 last = action
             p = rig.sim.pose().position
-            print(f"seed {args.seed0 + i} (heading {math.degrees(start[2]):+.0f} deg): {rig.frames} maps, "
-                  f"stops {stops}, "
-                  f"ticks slowed or stopped {slowed}/{ticks}, crawled {math.hypot(p[0], p[1]):.2f} m", flush=True)
+            print(
+                f"seed {args.seed0 + i} (heading {math.degrees(start[2]):+.0f} deg): {rig.frames} maps, "
+                f"stops {stops}, "
+                f"ticks slowed or stopped {slowed}/{ticks}, crawled {math.hypot(p[0], p[1]):.2f} m",
+                flush=True,
+            )
         finally:
             rig.close()
 

@@ -44,8 +44,11 @@ from robot_edge.sim.locomotion import Trial, run_gait
 from robot_edge.sim.simulation import Simulation
 from robot_edge.steering import Steering, SteeringConfig
 
-SPREAD = {"nominal": ((2.0, 1.0, 1.0),), "corners": ((2.0, 1.0, 1.0), (1.5, 0.75, 1.25), (3.0, 1.25, 0.75)),
-          "slow-corner": ((3.0, 1.25, 0.75),)}
+SPREAD = {
+    "nominal": ((2.0, 1.0, 1.0),),
+    "corners": ((2.0, 1.0, 1.0), (1.5, 0.75, 1.25), (3.0, 1.25, 0.75)),
+    "slow-corner": ((3.0, 1.25, 0.75),),
+}
 """(period s, friction x, stiffness x) of the runs."""
 FULL = 0.12
 """Full stick (joystick.sigma_max)."""
@@ -56,15 +59,23 @@ def _load() -> str:
     return f"load average {one:.1f} (1 min), {five:.1f} (5 min) on {os.cpu_count()} CPUs"
 
 
-def _setup(point: tuple[float, float, float], sim_changes: dict[str, object], gravity: np.ndarray | None,
-           module_radius: float | None = None) -> tuple[RobotConfig, Simulation]:
+def _setup(
+    point: tuple[float, float, float],
+    sim_changes: dict[str, object],
+    gravity: np.ndarray | None,
+    module_radius: float | None = None,
+) -> tuple[RobotConfig, Simulation]:
     period, friction, stiffness = point
     robot = RobotConfig(gait=GaitConfig(period=period))
     if module_radius is not None:
         robot = robot.replace(module=robot.module.replace(radius=module_radius))
     base = SimConfig()
-    sim_cfg = base.replace(ground_friction=base.ground_friction * friction, tip_friction=base.tip_friction * friction,
-                           limb_stiffness=stiffness, **sim_changes)
+    sim_cfg = base.replace(
+        ground_friction=base.ground_friction * friction,
+        tip_friction=base.tip_friction * friction,
+        limb_stiffness=stiffness,
+        **sim_changes,
+    )
     sim = Simulation(robot, sim_cfg, threaded=False)
     if gravity is not None:
         sim.model.opt.gravity[:] = 9.81 * gravity
@@ -86,19 +97,32 @@ class _GravityImu:
         axis = axis / s if s > 0 else np.array([1.0, 0.0, 0.0])
         self.q = np.concatenate([[math.cos(angle / 2)], math.sin(angle / 2) * axis])
 
-    def command(self, command: GaitCommand, sample: ImuSample, age: float, dt: float, orientation: int
-                ) -> GaitCommand:
+    def command(self, command: GaitCommand, sample: ImuSample, age: float, dt: float, orientation: int) -> GaitCommand:
         w1, x1, y1, z1 = self.q
         w2, x2, y2, z2 = sample.quaternion
-        q = np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+        q = np.array(
+            [
+                w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+                w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+                w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+            ]
+        )
         tilted = ImuSample(sample.time, q, sample.gyro, sample.accel)
         return self.steering.command(command, tilted, age, dt, orientation)
 
 
-def run(point: tuple[float, float, float], command: GaitCommand, seconds: float, warmup: float,
-        steering: SteeringConfig | None, *, sim_changes: dict[str, object] | None = None,
-        gravity: np.ndarray | None = None, module_radius: float | None = None) -> Trial:
+def run(
+    point: tuple[float, float, float],
+    command: GaitCommand,
+    seconds: float,
+    warmup: float,
+    steering: SteeringConfig | None,
+    *,
+    sim_changes: dict[str, object] | None = None,
+    gravity: np.ndarray | None = None,
+    module_radius: float | None = None,
+) -> Trial:
     robot, sim = _setup(point, sim_changes or {}, gravity, module_radius)
     controllers: object = None
     if steering is not None:
@@ -118,20 +142,28 @@ def drift(points: tuple[tuple[float, float, float], ...], seconds: float, warmup
     print("| point | loop | drift deg/min | heading change deg | forward mm/s | peak roll deg |")
     print("| --- | --- | ---: | ---: | ---: | ---: |")
     for point in points:
-        for label, cfg in (("open", None), ("heading hold", SteeringConfig(yaw_rate=True)),
-                           ("heading hold + roll", SteeringConfig(yaw_rate=True, roll=True))):
+        for label, cfg in (
+            ("open", None),
+            ("heading hold", SteeringConfig(yaw_rate=True)),
+            ("heading hold + roll", SteeringConfig(yaw_rate=True, roll=True)),
+        ):
             t = run(point, GaitCommand(sigma_y=FULL), seconds, warmup, cfg)
             c = t.cycle
-            print(f"| {_name(point)} | {label} | {math.degrees(c.yaw_rate) * 60:+.2f} | "
-                  f"{math.degrees(c.heading_change):+.1f} | {c.forward_speed * 1000:.1f} | "
-                  f"{math.degrees(t.max_roll_after_warmup):.1f} |", flush=True)
+            print(
+                f"| {_name(point)} | {label} | {math.degrees(c.yaw_rate) * 60:+.2f} | "
+                f"{math.degrees(c.heading_change):+.1f} | {c.forward_speed * 1000:.1f} | "
+                f"{math.degrees(t.max_roll_after_warmup):.1f} |",
+                flush=True,
+            )
 
 
 def yaw(points: tuple[tuple[float, float, float], ...], seconds: float, warmup: float, forward: float) -> None:
     cfg = SteeringConfig(yaw_rate=True)
     dz = RobotConfig().joystick.dead_zone
-    print(f"\n## yaw: turning crawl (stick y {forward:g}), yaw-rate tracking, yaw_rate_max "
-          f"{math.degrees(cfg.yaw_rate_max):.2f} deg/s, {seconds:g} s, cycle means after {warmup:g} s")
+    print(
+        f"\n## yaw: turning crawl (stick y {forward:g}), yaw-rate tracking, yaw_rate_max "
+        f"{math.degrees(cfg.yaw_rate_max):.2f} deg/s, {seconds:g} s, cycle means after {warmup:g} s"
+    )
     print("| point | stick x | command deg/s | measured deg/s | error | forward mm/s |")
     print("| --- | ---: | ---: | ---: | ---: | ---: |")
     for point in points:
@@ -140,19 +172,29 @@ def yaw(points: tuple[tuple[float, float, float], ...], seconds: float, warmup: 
             wanted = -math.copysign(abs(level) * cfg.yaw_rate_max, sx) * (1.0 if forward > 0 else -1.0)
             t = run(point, GaitCommand(sigma_x=sx, sigma_y=forward), seconds, warmup, cfg)
             c = t.cycle
-            print(f"| {_name(point)} | {sx:+.3f} | {math.degrees(wanted):+.2f} | {math.degrees(c.yaw_rate):+.2f} | "
-                  f"{(c.yaw_rate - wanted) / abs(wanted):+.0%} | {c.forward_speed * 1000:.1f} |", flush=True)
+            print(
+                f"| {_name(point)} | {sx:+.3f} | {math.degrees(wanted):+.2f} | {math.degrees(c.yaw_rate):+.2f} | "
+                f"{(c.yaw_rate - wanted) / abs(wanted):+.0%} | {c.forward_speed * 1000:.1f} |",
+                flush=True,
+            )
 
 
 def _roll_cfg(cfg: SteeringConfig) -> str:
-    return (f"roll_limit {math.degrees(cfg.roll_limit):g} deg, roll_gain {cfg.roll_gain:g} m/rad, roll_rate_gain "
-            f"{cfg.roll_rate_gain:g} m s/rad, roll_reach {cfg.roll_reach:g} m")
+    return (
+        f"roll_limit {math.degrees(cfg.roll_limit):g} deg, roll_gain {cfg.roll_gain:g} m/rad, roll_rate_gain "
+        f"{cfg.roll_rate_gain:g} m s/rad, roll_reach {cfg.roll_reach:g} m"
+    )
 
 
 def roll(points: tuple[tuple[float, float, float], ...], seconds: float, warmup: float, cfg: SteeringConfig) -> None:
-    print(f"\n## roll: straight crawl (stick (0, {FULL})), roll stabilisation ({_roll_cfg(cfg)}), {seconds:g} s, "
-          f"cycle means and peak roll after {warmup:g} s (peak over the whole run in brackets)")
-    print("| point | loop | peak roll deg | peak pitch deg | forward mm/s | speed change | drift deg/min | tipping events |")  # noqa: E501
+    print(
+        f"\n## roll: straight crawl (stick (0, {FULL})), roll stabilisation ({_roll_cfg(cfg)}), {seconds:g} s, "
+        f"cycle means and peak roll after {warmup:g} s (peak over the whole run in brackets)"
+    )
+    print(
+        "| point | loop | peak roll deg | peak pitch deg | forward mm/s | speed change | drift deg/min "
+        "| tipping events |"
+    )
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     for point in points:
         base = None
@@ -160,10 +202,12 @@ def roll(points: tuple[tuple[float, float, float], ...], seconds: float, warmup:
             t = run(point, GaitCommand(sigma_y=FULL), seconds, warmup, c)
             v = t.cycle.forward_speed
             base = v if base is None else base
-            print(f"| {_name(point)} | {label} | {math.degrees(t.max_roll_after_warmup):.1f} "
-                  f"({math.degrees(t.max_roll):.1f}) | {math.degrees(t.max_pitch):.1f} | {v * 1000:.1f} | "
-                  f"{(v - base) / base:+.0%} | {math.degrees(t.cycle.yaw_rate) * 60:+.2f} | {t.tipping_events} |",
-                  flush=True)
+            print(
+                f"| {_name(point)} | {label} | {math.degrees(t.max_roll_after_warmup):.1f} "
+                f"({math.degrees(t.max_roll):.1f}) | {math.degrees(t.max_pitch):.1f} | {v * 1000:.1f} | "
+                f"{(v - base) / base:+.0%} | {math.degrees(t.cycle.yaw_rate) * 60:+.2f} | {t.tipping_events} |",
+                flush=True,
+            )
 
 
 def tip(args: argparse.Namespace, cfg: SteeringConfig) -> None:
@@ -171,16 +215,29 @@ def tip(args: argparse.Namespace, cfg: SteeringConfig) -> None:
     gravity = np.array((0.0, -math.sin(a), -math.cos(a))) if a else None  # across the slope: right side down
     changes: dict[str, object] = {"payload_mass": args.tip_payload} if args.tip_payload else {}
     point = (args.tip_period, 1.0, 1.0)
-    print(f"\n## tip: straight crawl (stick (0, {FULL})), period {args.tip_period:g} s, cross slope "
-          f"{args.tip_slope:g} deg (right side down), payload {args.tip_payload:g} kg on Limb1, module radius "
-          f"{args.tip_module_radius * 1000:g} mm, {args.seconds:g} s; roll stabilisation: {_roll_cfg(cfg)}")
+    print(
+        f"\n## tip: straight crawl (stick (0, {FULL})), period {args.tip_period:g} s, cross slope "
+        f"{args.tip_slope:g} deg (right side down), payload {args.tip_payload:g} kg on Limb1, module radius "
+        f"{args.tip_module_radius * 1000:g} mm, {args.seconds:g} s; roll stabilisation: {_roll_cfg(cfg)}"
+    )
     print("| loop | tipping events | peak tilt deg | peak roll deg | forward mm/s | upright at the end |")
     print("| --- | ---: | ---: | ---: | ---: | ---: |")
     for label, c in (("open", None), ("roll", cfg)):
-        t = run(point, GaitCommand(sigma_y=FULL), args.seconds, args.tip_period, c, sim_changes=changes,
-                gravity=gravity, module_radius=args.tip_module_radius)
-        print(f"| {label} | {t.tipping_events} | {math.degrees(t.max_tilt):.1f} | {math.degrees(t.max_roll):.1f} | "
-              f"{t.cycle.forward_speed * 1000:.1f} | {t.final_upright:+.2f} |", flush=True)
+        t = run(
+            point,
+            GaitCommand(sigma_y=FULL),
+            args.seconds,
+            args.tip_period,
+            c,
+            sim_changes=changes,
+            gravity=gravity,
+            module_radius=args.tip_module_radius,
+        )
+        print(
+            f"| {label} | {t.tipping_events} | {math.degrees(t.max_tilt):.1f} | {math.degrees(t.max_roll):.1f} | "
+            f"{t.cycle.forward_speed * 1000:.1f} | {t.final_upright:+.2f} |",
+            flush=True,
+        )
 
 
 def main() -> int:
@@ -196,14 +253,23 @@ def main() -> int:
     parser.add_argument("--tip-period", type=float, default=1.5)
     parser.add_argument("--tip-slope", type=float, default=0.0, help="deg, across (right side down)")
     parser.add_argument("--tip-payload", type=float, default=0.0, help="kg on Limb1's tip")
-    parser.add_argument("--tip-module-radius", type=float, default=RobotConfig().module.radius,
-                        help="m; the PMAs' distance from the limb's centre line (0.0055: nothing clips)")
+    parser.add_argument(
+        "--tip-module-radius",
+        type=float,
+        default=RobotConfig().module.radius,
+        help="m; the PMAs' distance from the limb's centre line (0.0055: nothing clips)",
+    )
     parser.add_argument("--roll-limit", type=float, default=math.degrees(SteeringConfig().roll_limit), help="deg")
     args = parser.parse_args()
     modes = args.mode or ["drift", "yaw", "roll", "tip"]
     points = SPREAD[args.spread]
-    roll_cfg = SteeringConfig(roll=True, roll_gain=args.roll_gain, roll_rate_gain=args.roll_rate_gain,
-                              roll_reach=args.roll_reach, roll_limit=math.radians(args.roll_limit))
+    roll_cfg = SteeringConfig(
+        roll=True,
+        roll_gain=args.roll_gain,
+        roll_rate_gain=args.roll_rate_gain,
+        roll_reach=args.roll_reach,
+        roll_limit=math.radians(args.roll_limit),
+    )
     started = time.monotonic()
     print(f"# closed loop in the simulation; {_load()} at the start")
     if "drift" in modes:
@@ -215,8 +281,10 @@ def main() -> int:
     if "tip" in modes:
         tip(args, roll_cfg)
     argv = " ".join(sys.argv[1:])
-    print(f"\n{time.monotonic() - started:.0f} s wall; {_load()} at the end; reproduce: "
-          f"nice -n 10 MUJOCO_GL=egl .venv/bin/python bench/sim_closed_loop.py {argv}")
+    print(
+        f"\n{time.monotonic() - started:.0f} s wall; {_load()} at the end; reproduce: "
+        f"nice -n 10 MUJOCO_GL=egl .venv/bin/python bench/sim_closed_loop.py {argv}"
+    )
     return 0
 
 

@@ -46,14 +46,30 @@ Run = tuple[int, float, float, float, float]
 edge nearest to the CoM is the rear one, largest forward or backward lean in degrees)."""
 
 
-def run(world: str, radius: float, height: float, payload: float, seed: int, policy: str, period: float,
-        stick: tuple[float, float], seconds: float) -> Run:
-    sim = Simulation(RobotConfig(module=ModuleConfig(radius=radius), gait=GaitConfig(period=period)),
-                     SimConfig(world=world, terrain_height=height, terrain_seed=seed, payload_mass=payload),
-                     threaded=False)
+def run(
+    world: str,
+    radius: float,
+    height: float,
+    payload: float,
+    seed: int,
+    policy: str,
+    period: float,
+    stick: tuple[float, float],
+    seconds: float,
+) -> Run:
+    sim = Simulation(
+        RobotConfig(module=ModuleConfig(radius=radius), gait=GaitConfig(period=period)),
+        SimConfig(world=world, terrain_height=height, terrain_seed=seed, payload_mass=payload),
+        threaded=False,
+    )
     t = run_gait(sim, GaitCommand(sigma_x=stick[0], sigma_y=stick[1], cog_shift=policy), seconds)
-    return (t.tipping_events, math.degrees(t.max_tilt), t.min_margin * 1000.0, t.rear_edge_fraction,
-            math.degrees(t.max_pitch))
+    return (
+        t.tipping_events,
+        math.degrees(t.max_tilt),
+        t.min_margin * 1000.0,
+        t.rear_edge_fraction,
+        math.degrees(t.max_pitch),
+    )
 
 
 def _pairs(off: list[Run], on: list[Run], index: int, better_if_lower: bool, tie: float) -> str:
@@ -87,19 +103,25 @@ def main() -> int:
     payloads = [float(p) for p in args.payloads.split(",")]
     sx, sy = (float(v) for v in args.stick.split(","))
     started = time.monotonic()
-    print(f"# CoG shift, {args.world} world, r = {args.radius * 1000:g} mm: stick ({sx:g}, {sy:g}), period "
-          f"{args.period:g} s, {args.seconds:g} s per run, {args.seeds} terrains per row, shift off | on")
+    print(
+        f"# CoG shift, {args.world} world, r = {args.radius * 1000:g} mm: stick ({sx:g}, {sy:g}), period "
+        f"{args.period:g} s, {args.seconds:g} s per run, {args.seeds} terrains per row, shift off | on"
+    )
     print()
-    print("| bumps | payload | tipping events | tilt max, median (deg) | of it pitch (deg) | margin min, median (mm) | "
-          "rear edge nearest | pairs better/worse/same: tips, tilt (>0.5 deg), margin (>1 mm) |")
+    print(
+        "| bumps | payload | tipping events | tilt max, median (deg) | of it pitch (deg) | margin min, median (mm) | "
+        "rear edge nearest | pairs better/worse/same: tips, tilt (>0.5 deg), margin (>1 mm) |"
+    )
     print("| ---: | ---: | --- | --- | --- | --- | --- | --- |")
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         for height in heights:
             for payload in payloads:
                 futures = {
-                    (seed, policy): pool.submit(run, args.world, args.radius, height, payload, seed, policy,
-                                                args.period, (sx, sy), args.seconds)
-                    for seed in range(args.seeds) for policy in ("off", "on")
+                    (seed, policy): pool.submit(
+                        run, args.world, args.radius, height, payload, seed, policy, args.period, (sx, sy), args.seconds
+                    )
+                    for seed in range(args.seeds)
+                    for policy in ("off", "on")
                 }
                 off = [futures[(s, "off")].result() for s in range(args.seeds)]
                 on = [futures[(s, "on")].result() for s in range(args.seeds)]
@@ -108,16 +130,21 @@ def main() -> int:
                 pitch = f"{statistics.median(r[4] for r in off):.1f} / {statistics.median(r[4] for r in on):.1f}"
                 margin = f"{statistics.median(r[2] for r in off):.1f} / {statistics.median(r[2] for r in on):.1f}"
                 rear = f"{statistics.median(r[3] for r in off):.0%} / {statistics.median(r[3] for r in on):.0%}"
-                pairs = ", ".join((_pairs(off, on, 0, True, 0), _pairs(off, on, 1, True, 0.5),
-                                   _pairs(off, on, 2, False, 1.0)))
+                pairs = ", ".join(
+                    (_pairs(off, on, 0, True, 0), _pairs(off, on, 1, True, 0.5), _pairs(off, on, 2, False, 1.0))
+                )
                 bumps = f"{height * 1000:.0f} mm" if args.world == "rough" else "flat"
-                print(f"| {bumps} | {payload * 1000:.0f} g | {tips} | {tilt} | {pitch} | {margin} | {rear} | "
-                      f"{pairs} |", flush=True)
+                print(
+                    f"| {bumps} | {payload * 1000:.0f} g | {tips} | {tilt} | {pitch} | {margin} | {rear} | {pairs} |",
+                    flush=True,
+                )
     print()
-    print(f"{time.monotonic() - started:.0f} s; reproduce: MUJOCO_GL=egl .venv/bin/python bench/sim_cog_rough.py "
-          f"--world {args.world} --radius {args.radius:g} --seeds {args.seeds} --heights {args.heights} "
-          f"--payloads {args.payloads} --period {args.period:g} --stick={args.stick} --seconds {args.seconds:g} "
-          f"--jobs {args.jobs}")
+    print(
+        f"{time.monotonic() - started:.0f} s; reproduce: MUJOCO_GL=egl .venv/bin/python bench/sim_cog_rough.py "
+        f"--world {args.world} --radius {args.radius:g} --seeds {args.seeds} --heights {args.heights} "
+        f"--payloads {args.payloads} --period {args.period:g} --stick={args.stick} --seconds {args.seconds:g} "
+        f"--jobs {args.jobs}"
+    )
     return 0
 
 

@@ -35,8 +35,9 @@ from robot_edge.sim.simulation import Simulation
 
 def trial(angle_deg: float, across: bool, period: float, policy: str, seconds: float, rho: float) -> str:
     # rho > 0.12 m (the paper's case in Sec. IV-D) lies beyond the stick's range: widen both for it
-    robot = RobotConfig(gait=GaitConfig(period=period, rho_max=max(rho, 0.12)),
-                        joystick=JoystickConfig(sigma_max=max(rho, 0.12)))
+    robot = RobotConfig(
+        gait=GaitConfig(period=period, rho_max=max(rho, 0.12)), joystick=JoystickConfig(sigma_max=max(rho, 0.12))
+    )
     sim = Simulation(robot, threaded=False)
     a = math.radians(angle_deg)
     # The robot heads +X: uphill means gravity pulls towards -X; across, towards -Y (its right side down).
@@ -67,8 +68,10 @@ def trial(angle_deg: float, across: bool, period: float, policy: str, seconds: f
             polygon = support_polygon(np.stack([tips @ e1, tips @ e2], axis=1))
             margins.append(float(stability_margin(np.array([com @ e1, com @ e2]), polygon)))
     margin = f"{min(margins) * 1000:.1f}" if margins else "-"
-    return (f"{t.forward * 1000:+6.0f} mm, {t.lateral * 1000:+6.0f} mm lateral, {t.tipping_events} tips, "
-            f"tilt max {math.degrees(t.max_tilt):4.1f} deg, margin min {margin} mm")
+    return (
+        f"{t.forward * 1000:+6.0f} mm, {t.lateral * 1000:+6.0f} mm lateral, {t.tipping_events} tips, "
+        f"tilt max {math.degrees(t.max_tilt):4.1f} deg, margin min {margin} mm"
+    )
 
 
 def main() -> int:
@@ -76,13 +79,19 @@ def main() -> int:
     parser.add_argument("--angles", default="0,10,15,20,25", help="slope angles, degrees")
     parser.add_argument("--period", type=float, default=1.5, help="gait period, s (1.5: the fast crawl)")
     parser.add_argument("--seconds", type=float, default=20.0)
-    parser.add_argument("--rho", type=float, default=0.12,
-                        help="m; gait radius of the forward stick (0.12 = full stick; up to 0.17, the limb's reach)")
+    parser.add_argument(
+        "--rho",
+        type=float,
+        default=0.12,
+        help="m; gait radius of the forward stick (0.12 = full stick; up to 0.17, the limb's reach)",
+    )
     args = parser.parse_args()
     angles = [float(a) for a in args.angles.split(",")]
     started = time.monotonic()
-    print(f"# CoG shift on a slope: forward stick (rho {args.rho:g} m), period {args.period:g} s, "
-          f"{args.seconds:g} s per run")
+    print(
+        f"# CoG shift on a slope: forward stick (rho {args.rho:g} m), period {args.period:g} s, "
+        f"{args.seconds:g} s per run"
+    )
     print()
     print("| slope | direction | shift off | shift on |")
     print("| ---: | --- | --- | --- |")
@@ -92,11 +101,14 @@ def main() -> int:
                 continue
             off = trial(angle, across, args.period, "off", args.seconds, args.rho)
             on = trial(angle, across, args.period, "on", args.seconds, args.rho)
-            print(f"| {angle:g} deg | {'across (right side down)' if across else 'uphill'} | {off} | {on} |",
-                  flush=True)
+            print(
+                f"| {angle:g} deg | {'across (right side down)' if across else 'uphill'} | {off} | {on} |", flush=True
+            )
     print()
-    print(f"{time.monotonic() - started:.0f} s; reproduce: MUJOCO_GL=egl .venv/bin/python bench/sim_cog_slope.py "
-          f"--angles {args.angles} --period {args.period:g} --seconds {args.seconds:g} --rho {args.rho:g}")
+    print(
+        f"{time.monotonic() - started:.0f} s; reproduce: MUJOCO_GL=egl .venv/bin/python bench/sim_cog_slope.py "
+        f"--angles {args.angles} --period {args.period:g} --seconds {args.seconds:g} --rho {args.rho:g}"
+    )
     return 0
 
 

@@ -150,8 +150,11 @@ def main(argv: list[str] | None = None) -> int:
                 behind = float(sim.tip_positions()[1:, 0].min())  # the ground tips (Limb1 is up)
                 through = behind > WALL_END
                 k = tip_lateral_stiffness(robot, cfg) / 1000.0
-                print(f"| {model} | {scale:g} ({k:.2f}) | {name} | {' '.join(f'{x:.2f}' for x in xs)} | "
-                      f"{behind:.2f} | {'yes' if through else 'no'} |", flush=True)
+                print(
+                    f"| {model} | {scale:g} ({k:.2f}) | {name} | {' '.join(f'{x:.2f}' for x in xs)} | "
+                    f"{behind:.2f} | {'yes' if through else 'no'} |",
+                    flush=True,
+                )
                 if renderer is not None:
                     renderer.close()
                     render_strip(sim, shots, args.frames)

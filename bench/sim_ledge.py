@@ -131,8 +131,10 @@ def run(model: str, seconds: float, frames: Path | None, strip: int) -> str:
         frames.parent.mkdir(parents=True, exist_ok=True)
         strip = cv2.cvtColor(np.concatenate(shots, axis=1), cv2.COLOR_RGB2BGR)
         cv2.imwrite(str(frames), strip, [cv2.IMWRITE_PNG_COMPRESSION, 9])
-    return (f"| {model} | Limb{applied.top_limb} (orientation {orientation}, Limb{top}) | {rest_gap * 1000:+.0f} | "
-            f"{touching_time:.1f} | {impulse:+.3f} | {' '.join(f'{d:.2f}' for d in distances)} |")
+    return (
+        f"| {model} | Limb{applied.top_limb} (orientation {orientation}, Limb{top}) | {rest_gap * 1000:+.0f} | "
+        f"{touching_time:.1f} | {impulse:+.3f} | {' '.join(f'{d:.2f}' for d in distances)} |"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -144,8 +146,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     print(f"# the ledge fall (Fig. 9): forward stick until the fall, remap at rest, then {args.seconds:g} s forward")
     print()
-    print("| limbs | on top after the fall (remap) | nearest tip from the face at rest, mm | s touching the face "
-          "| impulse from the face along +X, N s | hub x from the face (m) every 5 s |")
+    print(
+        "| limbs | on top after the fall (remap) | nearest tip from the face at rest, mm | s touching the face "
+        "| impulse from the face along +X, N s | hub x from the face (m) every 5 s |"
+    )
     print("| --- | --- | --- | --- | --- | --- |")
     for model in args.models.split(","):
         print(run(model, args.seconds, args.frames, args.strip), flush=True)

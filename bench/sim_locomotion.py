@@ -53,7 +53,8 @@ BASE = SimConfig()
 def trial(period: float, friction: float, stiffness: float, command: GaitCommand, seconds: float) -> Trial:
     robot = RobotConfig(gait=GaitConfig(period=period))
     base = BASE
-    sim_cfg = base.replace(ground_friction=base.ground_friction * friction,
+    sim_cfg = base.replace(
+        ground_friction=base.ground_friction * friction,
         tip_friction=base.tip_friction * friction,
         limb_stiffness=stiffness,
     )
@@ -66,8 +67,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per run (default 20)")
     parser.add_argument("--timestep", type=float, default=None, help="s; MuJoCo step (default: SimConfig's)")
     parser.add_argument("--links", type=int, default=None, help="capsule links per limb (default: SimConfig's)")
-    parser.add_argument("--limb-model", choices=("servo", "compliant"), default=None,
-                        help="how the limbs are driven (default: SimConfig's)")
+    parser.add_argument(
+        "--limb-model",
+        choices=("servo", "compliant"),
+        default=None,
+        help="how the limbs are driven (default: SimConfig's)",
+    )
     args = parser.parse_args(argv)
     global BASE
     if args.limb_model is not None:
@@ -76,12 +81,19 @@ def main(argv: list[str] | None = None) -> int:
         BASE = BASE.replace(timestep=args.timestep)
     if args.links is not None:
         BASE = BASE.replace(links_per_limb=args.links)
-    grid = [(2.0, 1.0, 1.0)] if args.quick else list(itertools.product((1.5, 2.0, 3.0), (0.75, 1.0, 1.25),
-                                                                          (0.75, 1.0, 1.25)))
-    print(f"# {len(grid)} configurations x {len(COMMANDS)} commands, {args.seconds:g} s each, "
-          f"time step {BASE.timestep * 1000:g} ms, {BASE.links_per_limb} links per limb, {BASE.limb_model} limbs")
-    print("| period s | friction x | stiffness x | command | forward mm | lateral mm | heading deg | v mm/s "
-          "| max tilt deg |")
+    grid = (
+        [(2.0, 1.0, 1.0)]
+        if args.quick
+        else list(itertools.product((1.5, 2.0, 3.0), (0.75, 1.0, 1.25), (0.75, 1.0, 1.25)))
+    )
+    print(
+        f"# {len(grid)} configurations x {len(COMMANDS)} commands, {args.seconds:g} s each, "
+        f"time step {BASE.timestep * 1000:g} ms, {BASE.links_per_limb} links per limb, {BASE.limb_model} limbs"
+    )
+    print(
+        "| period s | friction x | stiffness x | command | forward mm | lateral mm | heading deg | v mm/s "
+        "| max tilt deg |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     results: dict[str, list[Trial]] = {name: [] for name in COMMANDS}
     wall = time.perf_counter()
@@ -89,36 +101,50 @@ def main(argv: list[str] | None = None) -> int:
         for name, command in COMMANDS.items():
             t = trial(period, friction, stiffness, command, args.seconds)
             results[name].append(t)
-            print(f"| {period:g} | {friction:g} | {stiffness:g} | {name} | {t.forward * 1000:+.0f} | "
-                  f"{t.lateral * 1000:+.0f} | {math.degrees(t.heading_change):+.0f} | {t.forward_speed * 1000:+.1f} | "
-                  f"{math.degrees(t.max_tilt):.0f} |", flush=True)
+            print(
+                f"| {period:g} | {friction:g} | {stiffness:g} | {name} | {t.forward * 1000:+.0f} | "
+                f"{t.lateral * 1000:+.0f} | {math.degrees(t.heading_change):+.0f} | {t.forward_speed * 1000:+.1f} | "
+                f"{math.degrees(t.max_tilt):.0f} |",
+                flush=True,
+            )
     print("\n## spread over the grid (min / median / max)")
     print("| command | forward speed mm/s | heading change deg | lateral mm | planar speed mm/s |")
     print("|---|---|---|---|---|")
     for name, trials in results.items():
+
         def stats(values: list[float]) -> str:
             return f"{min(values):+.1f} / {statistics.median(values):+.1f} / {max(values):+.1f}"
-        print(f"| {name} | {stats([t.forward_speed * 1000 for t in trials])} | "
-              f"{stats([math.degrees(t.heading_change) for t in trials])} | "
-              f"{stats([t.lateral * 1000 for t in trials])} | {stats([t.speed * 1000 for t in trials])} |")
+
+        print(
+            f"| {name} | {stats([t.forward_speed * 1000 for t in trials])} | "
+            f"{stats([math.degrees(t.heading_change) for t in trials])} | "
+            f"{stats([t.lateral * 1000 for t in trials])} | {stats([t.speed * 1000 for t in trials])} |"
+        )
     print("\n## CoG shift (Sec. IV-D) on a fast crawl: forward stick, period 1.5 s, 20 s")
-    print("| CoG shift | forward mm | max tilt deg | mean tilt deg | tipping events | min margin mm | mean margin mm | "
-          "nearest edge at min, deg | rear edge nearest |")
+    print(
+        "| CoG shift | forward mm | max tilt deg | mean tilt deg | tipping events | min margin mm | mean margin mm | "
+        "nearest edge at min, deg | rear edge nearest |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for policy in ("off", "on"):
         for friction in (0.75, 1.0, 1.25):
             t = trial(1.5, friction, 1.0, GaitCommand(sigma_y=0.12, cog_shift=policy), args.seconds)
-            print(f"| {policy} (friction x{friction:g}) | {t.forward * 1000:+.0f} | {math.degrees(t.max_tilt):.1f} | "
-                  f"{math.degrees(t.mean_tilt):.1f} | {t.tipping_events} | {t.min_margin * 1000:.1f} | "
-                  f"{t.mean_margin * 1000:.1f} | {math.degrees(t.min_margin_edge):+.0f} | {t.rear_edge_fraction:.0%} |",
-                  flush=True)
+            print(
+                f"| {policy} (friction x{friction:g}) | {t.forward * 1000:+.0f} | {math.degrees(t.max_tilt):.1f} | "
+                f"{math.degrees(t.mean_tilt):.1f} | {t.tipping_events} | {t.min_margin * 1000:.1f} | "
+                f"{t.mean_margin * 1000:.1f} | {math.degrees(t.min_margin_edge):+.0f} | {t.rear_edge_fraction:.0%} |",
+                flush=True,
+            )
     print("\n## forward speed against stick (period 2 s, nominal friction and stiffness, 20 s)")
     print("| sigma_y | forward mm | lateral mm | heading deg | v mm/s |")
     print("|---|---|---|---|---|")
     for sigma in (0.04, 0.068, 0.09, 0.105, 0.12):
         t = trial(2.0, 1.0, 1.0, GaitCommand(sigma_y=sigma), args.seconds)
-        print(f"| {sigma:g} | {t.forward * 1000:+.0f} | {t.lateral * 1000:+.0f} | "
-              f"{math.degrees(t.heading_change):+.0f} | {t.forward_speed * 1000:+.1f} |", flush=True)
+        print(
+            f"| {sigma:g} | {t.forward * 1000:+.0f} | {t.lateral * 1000:+.0f} | "
+            f"{math.degrees(t.heading_change):+.0f} | {t.forward_speed * 1000:+.1f} |",
+            flush=True,
+        )
     print(f"\nwall time {time.perf_counter() - wall:.0f} s")
     print("reproduce: MUJOCO_GL=egl .venv/bin/python bench/sim_locomotion.py" + (" --quick" if args.quick else ""))
     return 0

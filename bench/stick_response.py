@@ -87,16 +87,30 @@ def _run(run: Run) -> dict[str, Any]:
 
     robot = ROBOT.replace(gait=ROBOT.gait.replace(period=run.period))
     base = SimConfig()
-    sim_cfg = base.replace(ground_friction=base.ground_friction * run.friction,
-                                  tip_friction=base.tip_friction * run.friction, limb_stiffness=run.stiffness)
+    sim_cfg = base.replace(
+        ground_friction=base.ground_friction * run.friction,
+        tip_friction=base.tip_friction * run.friction,
+        limb_stiffness=run.stiffness,
+    )
     core = GaitCore(robot)
     command = GaitCommand(sigma_x=run.sigma_x, sigma_y=run.sigma_y)
     seconds = SECONDS_CYCLES * run.period
-    t = run_gait(Simulation(robot, sim_cfg, threaded=False), command, seconds, core=core,
-                 state=core.initial_state(phase=run.phase))
+    t = run_gait(
+        Simulation(robot, sim_cfg, threaded=False),
+        command,
+        seconds,
+        core=core,
+        state=core.initial_state(phase=run.phase),
+    )
     c = t.cycle
-    return {**dataclasses.asdict(run), "forward_speed": c.forward_speed, "lateral_speed": c.lateral_speed,
-            "yaw_rate": c.yaw_rate, "max_roll": t.max_roll, "tipping_events": t.tipping_events}
+    return {
+        **dataclasses.asdict(run),
+        "forward_speed": c.forward_speed,
+        "lateral_speed": c.lateral_speed,
+        "yaw_rate": c.yaw_rate,
+        "max_roll": t.max_roll,
+        "tipping_events": t.tipping_events,
+    }
 
 
 ROBOT = RobotConfig()
@@ -106,16 +120,26 @@ SECONDS_CYCLES = 5
 
 def mirrored(r: dict[str, Any]) -> dict[str, Any]:
     """The mirror image of a run across the robot's XZ plane: stick x negated, start phase half a cycle on."""
-    return {**r, "sigma_x": -r["sigma_x"], "phase": (r["phase"] + 0.5) % 1.0, "yaw_rate": -r["yaw_rate"],
-            "lateral_speed": -r["lateral_speed"], "mirrored": True}
+    return {
+        **r,
+        "sigma_x": -r["sigma_x"],
+        "phase": (r["phase"] + 0.5) % 1.0,
+        "yaw_rate": -r["yaw_rate"],
+        "lateral_speed": -r["lateral_speed"],
+        "mirrored": True,
+    }
 
 
 def _cell_key(r: dict[str, Any]) -> tuple[float, float, float, float, float]:
     return (r["period"], r["friction"], r["stiffness"], round(r["sigma_x"], 9), round(r["sigma_y"], 9))
 
 
-def analyse(results: list[dict[str, Any]], values: list[float], configs: tuple[tuple[float, float, float], ...],
-            joystick: JoystickConfig) -> dict[str, Any]:
+def analyse(
+    results: list[dict[str, Any]],
+    values: list[float],
+    configs: tuple[tuple[float, float, float], ...],
+    joystick: JoystickConfig,
+) -> dict[str, Any]:
     """Per configuration and cell: phase medians, sign errors, speed monotonicity; and totals."""
     dz = joystick.dead_zone
     cells: dict[tuple[float, float, float, float, float], list[dict[str, Any]]] = {}
@@ -157,8 +181,9 @@ def analyse(results: list[dict[str, Any]], values: list[float], configs: tuple[t
                 if (sy > 0 and b < a - SPEED_TOLERANCE) or (sy < 0 and b > a + SPEED_TOLERANCE):
                     slow[iy][ix] = True
                     out["speed_errors"] += 1
-        out["configs"].append({"config": config, "forward": fwd, "yaw": yaw, "wrong": wrong, "runs": runs,
-                               "slow": slow})
+        out["configs"].append(
+            {"config": config, "forward": fwd, "yaw": yaw, "wrong": wrong, "runs": runs, "slow": slow}
+        )
     return out
 
 
@@ -179,11 +204,12 @@ def draw(analysis: dict[str, Any], values: list[float], path: Path, title: str) 
     y_lim = float(np.nanmax(np.abs(yaw_all))) if np.isfinite(yaw_all).any() else 1.0
     for row, ax_pair, fwd, yaw in zip(rows, axes, fwd_all, yaw_all, strict=True):
         period, friction, stiffness = row["config"]
-        for ax, data, lim, label in ((ax_pair[0], fwd, f_lim, "forward speed mm/s"),
-                                     (ax_pair[1], yaw, y_lim, "yaw rate deg/s (+ anti-clockwise)")):
+        for ax, data, lim, label in (
+            (ax_pair[0], fwd, f_lim, "forward speed mm/s"),
+            (ax_pair[1], yaw, y_lim, "yaw rate deg/s (+ anti-clockwise)"),
+        ):
             masked = np.ma.masked_invalid(data)
-            im = ax.imshow(masked, origin="lower", extent=extent, cmap="RdBu_r", vmin=-lim, vmax=lim,
-                           aspect="equal")
+            im = ax.imshow(masked, origin="lower", extent=extent, cmap="RdBu_r", vmin=-lim, vmax=lim, aspect="equal")
             fig.colorbar(im, ax=ax, shrink=0.85, label=label)
             ax.set_xlabel("sigma_x (stick right +)")
             ax.set_ylabel("sigma_y (stick forward +)")
@@ -191,18 +217,44 @@ def draw(analysis: dict[str, Any], values: list[float], path: Path, title: str) 
             for (iy, sy), (ix, sx) in itertools.product(enumerate(values), enumerate(values)):
                 v = data[iy][ix]
                 if math.isnan(v):
-                    ax.add_patch(matplotlib.patches.Rectangle((sx - half, sy - half), 2 * half, 2 * half,
-                                                              fill=False, hatch="///", color="0.5", lw=0))
+                    ax.add_patch(
+                        matplotlib.patches.Rectangle(
+                            (sx - half, sy - half), 2 * half, 2 * half, fill=False, hatch="///", color="0.5", lw=0
+                        )
+                    )
                     continue
-                ax.text(sx, sy, f"{v:.1f}" if abs(v) < 10 else f"{v:.0f}", ha="center", va="center",
-                        fontsize=6.5, color="black")
+                ax.text(
+                    sx,
+                    sy,
+                    f"{v:.1f}" if abs(v) < 10 else f"{v:.0f}",
+                    ha="center",
+                    va="center",
+                    fontsize=6.5,
+                    color="black",
+                )
                 if ax is ax_pair[1] and row["wrong"][iy][ix]:
                     ax.plot(sx, sy, marker="x", markersize=22, mew=2.5, color="black")
-                    ax.text(sx + 0.7 * half, sy + 0.7 * half, f"{row['wrong'][iy][ix]}/{row['runs'][iy][ix]}",
-                            ha="right", va="top", fontsize=6, color="black", fontweight="bold")
+                    ax.text(
+                        sx + 0.7 * half,
+                        sy + 0.7 * half,
+                        f"{row['wrong'][iy][ix]}/{row['runs'][iy][ix]}",
+                        ha="right",
+                        va="top",
+                        fontsize=6,
+                        color="black",
+                        fontweight="bold",
+                    )
                 if ax is ax_pair[0] and row["slow"][iy][ix]:
-                    ax.text(sx - 0.7 * half, sy + 0.7 * half, "s", ha="left", va="top", fontsize=8,
-                            color="black", fontweight="bold")
+                    ax.text(
+                        sx - 0.7 * half,
+                        sy + 0.7 * half,
+                        "s",
+                        ha="left",
+                        va="top",
+                        fontsize=8,
+                        color="black",
+                        fontweight="bold",
+                    )
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -216,17 +268,28 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="5 x 5 sticks, start phases 0 and 0.5, nominal point")
     parser.add_argument("--grid", type=int, default=None, help="sticks per axis (default 9; --quick 5)")
     parser.add_argument("--phases", type=int, default=None, help="start phases, evenly spaced (default 4; quick 2)")
-    parser.add_argument("--spread", choices=("nominal", "corners", "corners-only", "slow-corner"), default=None,
-                        help="nominal point only, nominal and the two corners of the spread (default; quick: "
-                             "nominal), the two corners alone, or the slow corner (3 s) alone")
+    parser.add_argument(
+        "--spread",
+        choices=("nominal", "corners", "corners-only", "slow-corner"),
+        default=None,
+        help="nominal point only, nominal and the two corners of the spread (default; quick: "
+        "nominal), the two corners alone, or the slow corner (3 s) alone",
+    )
     parser.add_argument("--cycles", type=int, default=SECONDS_CYCLES, help="gait cycles per run (one is warm-up)")
-    parser.add_argument("--half", action="store_true",
-                        help="run sigma_x >= 0 only and fill the left half by the robot's mirror symmetry: (sx, sy) "
-                             "from phase p is (-sx, sy) from p + 0.5 mirrored (yaw and lateral speed negated)")
+    parser.add_argument(
+        "--half",
+        action="store_true",
+        help="run sigma_x >= 0 only and fill the left half by the robot's mirror symmetry: (sx, sy) "
+        "from phase p is (-sx, sy) from p + 0.5 mirrored (yaw and lateral speed negated)",
+    )
     parser.add_argument("--workers", type=int, default=2, help="worker processes (at most 2)")
     parser.add_argument("--budget", type=float, default=1500.0, help="wall seconds after which no run is started")
-    parser.add_argument("--out", type=Path, default=None,
-                        help="figure (default docs/img/stick_response.png; --quick: stick_response_quick.png)")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="figure (default docs/img/stick_response.png; --quick: stick_response_quick.png)",
+    )
     parser.add_argument("--json", type=Path, default=None, help="write every run's figures here")
     parser.add_argument("--title", default="", help="first line of the figure's title")
     args = parser.parse_args(argv)
@@ -243,12 +306,21 @@ def main(argv: list[str] | None = None) -> int:
     sm = joystick.sigma_max
     values = [sm * (2 * i / (n - 1) - 1) for i in range(n)]
     phases = [k / n_phases for k in range(n_phases)]
-    runs = [Run(p, f, s, ph, sx, sy) for (p, f, s) in configs for ph in phases for sy in values for sx in values
-            if math.hypot(sx, sy) > joystick.dead_zone and not (args.half and sx < 0)]
+    runs = [
+        Run(p, f, s, ph, sx, sy)
+        for (p, f, s) in configs
+        for ph in phases
+        for sy in values
+        for sx in values
+        if math.hypot(sx, sy) > joystick.dead_zone and not (args.half and sx < 0)
+    ]
     workers = max(1, min(2, args.workers))
     half = "; sigma_x >= 0, the rest mirrored" if args.half else ""
-    print(f"# {len(runs)} runs: {n} x {n} sticks (centre left out{half}) x {n_phases} start phases x "
-          f"{len(configs)} configurations, {args.cycles} cycles each, {workers} workers (niced)", flush=True)
+    print(
+        f"# {len(runs)} runs: {n} x {n} sticks (centre left out{half}) x {n_phases} start phases x "
+        f"{len(configs)} configurations, {args.cycles} cycles each, {workers} workers (niced)",
+        flush=True,
+    )
     wall = time.perf_counter()
     results: list[dict[str, Any]] = []
     ctx = multiprocessing.get_context("fork")
@@ -268,8 +340,10 @@ def main(argv: list[str] | None = None) -> int:
     analysis = analyse(results, values, configs, joystick)
     if args.json:
         args.json.write_text(json.dumps({"values": values, "phases": phases, "results": results}, indent=1))
-    print("\n| period s | friction x | stiffness x | sign errors (runs) | cells with one | forward speed not rising "
-          "| forward mm/s min / max | yaw deg/s min / max |")
+    print(
+        "\n| period s | friction x | stiffness x | sign errors (runs) | cells with one | forward speed not rising "
+        "| forward mm/s min / max | yaw deg/s min / max |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for row in analysis["configs"]:
         fwd = [v for line in row["forward"] for v in line if not math.isnan(v)]
@@ -277,13 +351,19 @@ def main(argv: list[str] | None = None) -> int:
         errors = sum(map(sum, row["wrong"]))
         cells = sum(1 for line in row["wrong"] for v in line if v)
         slow = sum(1 for line in row["slow"] for v in line if v)
-        print(f"| {row['config'][0]:g} | {row['config'][1]:g} | {row['config'][2]:g} | {errors} | {cells} | {slow} | "
-              f"{min(fwd) * 1000:+.1f} / {max(fwd) * 1000:+.1f} | "
-              f"{math.degrees(min(yaw)):+.2f} / {math.degrees(max(yaw)):+.2f} |")
-    print(f"\nsign errors: {analysis['sign_errors']} of {analysis['sign_checked']} runs that must turn; forward speed "
-          f"not rising with |sigma_y|: {analysis['speed_errors']} cells; cells not run: {analysis['missing']}")
-    title = (f"{args.title + ': ' if args.title else ''}stick response, phase medians over {n_phases} start phases; "
-             f"x = yaw sign wrong in k of n phases, s = speed not rising with |sigma_y|")
+        print(
+            f"| {row['config'][0]:g} | {row['config'][1]:g} | {row['config'][2]:g} | {errors} | {cells} | {slow} | "
+            f"{min(fwd) * 1000:+.1f} / {max(fwd) * 1000:+.1f} | "
+            f"{math.degrees(min(yaw)):+.2f} / {math.degrees(max(yaw)):+.2f} |"
+        )
+    print(
+        f"\nsign errors: {analysis['sign_errors']} of {analysis['sign_checked']} runs that must turn; forward speed "
+        f"not rising with |sigma_y|: {analysis['speed_errors']} cells; cells not run: {analysis['missing']}"
+    )
+    title = (
+        f"{args.title + ': ' if args.title else ''}stick response, phase medians over {n_phases} start phases; "
+        f"x = yaw sign wrong in k of n phases, s = speed not rising with |sigma_y|"
+    )
     draw(analysis, values, args.out, title)
     print(f"figure: {args.out.relative_to(ROOT) if args.out.is_relative_to(ROOT) else args.out}")
     print(f"wall time {elapsed:.0f} s ({len(results)} runs; machine shared, niced)")

@@ -193,11 +193,15 @@ def main() -> int:
     wall = time.monotonic() - t0
 
     course = tallies["obstacle_course"]
-    print(f"# obstacles above the floor vs the simulation's ground truth ({wall:.0f} s wall, load "
-          f"{os.getloadavg()[0]:.1f})")
-    print(f"defaults: min height {config.obstacle_min_height_m} m, range {config.obstacle_max_range_m} m, "
-          f"min {config.obstacle_min_pixels} px; StereoBM block {config.block_size}; gait stick forward "
-          f"{args.stick}, a frame every {args.every} s over {args.seconds} s per run\n")
+    print(
+        f"# obstacles above the floor vs the simulation's ground truth ({wall:.0f} s wall, load "
+        f"{os.getloadavg()[0]:.1f})"
+    )
+    print(
+        f"defaults: min height {config.obstacle_min_height_m} m, range {config.obstacle_max_range_m} m, "
+        f"min {config.obstacle_min_pixels} px; StereoBM block {config.block_size}; gait stick forward "
+        f"{args.stick}, a frame every {args.every} s over {args.seconds} s per run\n"
+    )
     bins = " | ".join(f"{lo:.1f}-{hi:.1f} m" for lo, hi in BINS)
     print(f"| obstacle | {bins} | distance error (median, p90 of the absolute error) |")
     print("| --- | " + " | ".join("---:" for _ in BINS) + " | ---: |")
@@ -213,8 +217,10 @@ def main() -> int:
         print(f"| {name} | " + " | ".join(cells) + f" | {err} |")
     rel = [(est - tru) / tru for _n, tru, est in course.errors]
     if rel:
-        print(f"\nall detections: {len(rel)}, relative distance error median {100 * float(np.median(rel)):+.1f} %, "
-              f"p90 |error| {100 * float(np.percentile(np.abs(rel), 90)):.1f} %")
+        print(
+            f"\nall detections: {len(rel)}, relative distance error median {100 * float(np.median(rel)):+.1f} %, "
+            f"p90 |error| {100 * float(np.percentile(np.abs(rel), 90)):.1f} %"
+        )
     for world in ("obstacle_course", "carpet", "ledge"):
         t = tallies[world]
         print(f"{world}: {t.frames} frames, false alarms {t.false_alarms} in {t.frames_with_false_alarm} frames")
@@ -227,8 +233,10 @@ def main() -> int:
               + ", ".join(f"{100 * (est - max(tru, seen)):+.0f} cm" for tru, est, seen in flagged[:12]))  # fmt: skip
         beyond = [est for tru, est, _ in ledge if tru >= config.ledge_lookahead_m + 0.1 and math.isfinite(est)]
         print(f"ledge flagged while the edge was beyond the look-ahead + 0.1 m: {len(beyond)} frames")
-    print(f"\nreproduce: nice -n 10 .venv/bin/python bench/vision_obstacles.py --seconds {args.seconds:g} "
-          f"--every {args.every:g} --stick {args.stick:g}")
+    print(
+        f"\nreproduce: nice -n 10 .venv/bin/python bench/vision_obstacles.py --seconds {args.seconds:g} "
+        f"--every {args.every:g} --stick {args.stick:g}"
+    )
     return 0
 
 

@@ -84,7 +84,11 @@ S = TypeVar("S")
 
 
 def decode(
-    cls: type[S], data: object, *, error: type[Exception] = ConfigError, where: str = "",
+    cls: type[S],
+    data: object,
+    *,
+    error: type[Exception] = ConfigError,
+    where: str = "",
     dec_hook: Callable[[type, object], object] | None = None,
 ) -> S:
     """Read ``data`` (a parsed TOML document or table) as ``cls``, the one way every configuration is read.
@@ -145,8 +149,11 @@ def _check_value(key: str, value: object, t: msgspec.inspect.Type) -> None:
         if value not in t.values or isinstance(value, bool):
             raise ConfigError(f"{key} = {value!r}: allowed values are {_choices(t.values)}")
     elif isinstance(t, mi.VarTupleType | mi.TupleType):
-        items = (t.item_type,) * len(value) if isinstance(t, mi.VarTupleType) and isinstance(value, tuple) else (
-            t.item_types if isinstance(t, mi.TupleType) else ())
+        items = (
+            (t.item_type,) * len(value)
+            if isinstance(t, mi.VarTupleType) and isinstance(value, tuple)
+            else (t.item_types if isinstance(t, mi.TupleType) else ())
+        )
         if not isinstance(value, tuple) or len(items) != len(value):
             raise ConfigError(f"{key} = {value!r}: expected a list of {len(items) or 'any number of'} values")
         for i, (v, item) in enumerate(zip(value, items, strict=True)):
@@ -196,8 +203,13 @@ def _explain(cls: type, data: object, message: str, where: str) -> str:
             keys[-1:] = [f"{keys[-1] if keys else ''}[{index}]"]
             value = value[int(index)] if isinstance(value, list | tuple) else None
             t = _strip(t)
-            t = t.item_type if isinstance(t, msgspec.inspect.VarTupleType) else (
-                t.item_types[int(index)] if isinstance(t, msgspec.inspect.TupleType) else msgspec.inspect.AnyType())
+            t = (
+                t.item_type
+                if isinstance(t, msgspec.inspect.VarTupleType)
+                else (
+                    t.item_types[int(index)] if isinstance(t, msgspec.inspect.TupleType) else msgspec.inspect.AnyType()
+                )
+            )
     dotted = ".".join(keys)
     section = dotted or "config"
     unknown = re.fullmatch(r"Object contains unknown field `(?P<key>.*)`", text)
@@ -218,7 +230,7 @@ def _explain(cls: type, data: object, message: str, where: str) -> str:
 
 
 def _choices(values: Iterable[object]) -> str:
-    """"a, b, c"; a pair of signed numbers "+1 and -1"."""
+    """ "a, b, c"; a pair of signed numbers "+1 and -1"."""
     values = list(values)
     if len(values) == 2 and all(isinstance(v, int) for v in values):
         return " and ".join(f"{v:+d}" for v in sorted(values, reverse=True))  # type: ignore[type-var]
@@ -259,8 +271,10 @@ def _fields(t: msgspec.inspect.Type) -> tuple[msgspec.inspect.Field, ...]:
 def unknown_key(key: str, known: Iterable[str], section: str = "") -> str:
     """The message for an unknown key: the dotted key, its section, the closest known key, all known keys."""
     names = sorted(known)
-    close = difflib.get_close_matches(key, names, n=1, cutoff=0.6) or [
-        n for n in names if len(n) >= 3 and (key.startswith(n) or n.startswith(key))][:1]
+    close = (
+        difflib.get_close_matches(key, names, n=1, cutoff=0.6)
+        or [n for n in names if len(n) >= 3 and (key.startswith(n) or n.startswith(key))][:1]
+    )
     hint = f" (did you mean '{close[0]}'?)" if close else ""
     where = f" in [{section}]" if section else ""
     return f"unknown key '{_join(section, key)}'{where}{hint}; known keys: {', '.join(names)}"

@@ -186,10 +186,15 @@ class GaitCommand:
         trim, bend = self.turn_trim, self.roll_bend
         if trim != 0.0 or bend != 0.0:
             for name, value in (("turn_trim", trim), ("roll_bend", bend)):
-                if (isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value)
-                        or abs(value) > TRIM_LIMIT):
-                    raise ValueError(f"GaitCommand.{name} = {value!r} m: expected a finite number within "
-                                     f"+-{TRIM_LIMIT} m")
+                if (
+                    isinstance(value, bool)
+                    or not isinstance(value, int | float)
+                    or not math.isfinite(value)
+                    or abs(value) > TRIM_LIMIT
+                ):
+                    raise ValueError(
+                        f"GaitCommand.{name} = {value!r} m: expected a finite number within +-{TRIM_LIMIT} m"
+                    )
         p = self.in_phase
         if p != 0.0 and (isinstance(p, bool) or not isinstance(p, int | float) or not 0.0 <= p <= 1.0):
             raise ValueError(f"GaitCommand.in_phase = {p!r}: expected a number in [0, 1]")
@@ -464,8 +469,16 @@ class GaitCore:
             in_phase = _slew(in_phase, in_phase_target, 2.0 * dt * self._inv_period)
 
         # 5. an orientation change takes effect once the robot is at rest (all limbs straight)
-        if (switching and weights[_REST] == 1.0 and r2 == 0.0 and r3 == 0.0 and r4 == 0.0 and cog == 0.0
-                and trim == 0.0 and roll == 0.0):
+        if (
+            switching
+            and weights[_REST] == 1.0
+            and r2 == 0.0
+            and r3 == 0.0
+            and r4 == 0.0
+            and cog == 0.0
+            and trim == 0.0
+            and roll == 0.0
+        ):
             orientation = command.orientation
 
         new_state = GaitState(phase, mode, weights, (r2, r3, r4), cog, orientation, trim, roll, in_phase)
@@ -504,8 +517,10 @@ class GaitCore:
         if weights[active] == 1.0:
             # 4.-5. outside a cross-fade: one path per limb, theta = sense w t + offset - twist
             if shift4 != 0.0 and (state.mode is _FORWARD or state.mode is _BACKWARD):
-                plan = [(k, j, sense, offset + shift4 if k == 2 else offset)
-                        for k, j, sense, offset in self._plans[orientation][active]]
+                plan = [
+                    (k, j, sense, offset + shift4 if k == 2 else offset)
+                    for k, j, sense, offset in self._plans[orientation][active]
+                ]
             else:
                 plan = self._plans[orientation][active]  # type: ignore[assignment]
             for k, j, sense, offset in plan:
@@ -515,8 +530,11 @@ class GaitCore:
                     bent.append((j, rho, math.cos(theta), math.sin(theta), theta))
         else:
             # 4. within a cross-fade: blend the modes' Cartesian targets, 5. rotate by -twist
-            contributing = [(w, self._paths[m], shift4 if m in self._crawl_indices else 0.0)
-                            for m, w in enumerate(weights) if w > 0.0]
+            contributing = [
+                (w, self._paths[m], shift4 if m in self._crawl_indices else 0.0)
+                for m, w in enumerate(weights)
+                if w > 0.0
+            ]
             for k in range(3):
                 rho = radii[k]
                 if rho <= 0.0:

@@ -97,12 +97,12 @@ class ImageHeader:
 
     @property
     def codec_name(self) -> str:
-        """"jpeg", "webp" or "png"."""
+        """ "jpeg", "webp" or "png"."""
         return CODEC_NAMES[self.codec]
 
     @property
     def layout_name(self) -> str:
-        """"left_rectified", "left_raw" or "stereo_raw"."""
+        """ "left_rectified", "left_raw" or "stereo_raw"."""
         return LAYOUT_NAMES[self.layout]
 
     @property

@@ -68,7 +68,7 @@ def console_of_key(key: str, robot_id: str, kind: str) -> str | None:
     key = str(key)
     if not key.startswith(head):
         return None
-    console = key[len(head):]
+    console = key[len(head) :]
     return console if _ROBOT_ID.match(console) else None
 
 

@@ -510,9 +510,16 @@ def _assist_to_dict(a: AssistStatus) -> dict[str, Any]:
     def opt(v: float | None) -> float | None:
         return None if v is None else float(v)
 
-    return {"engaged": a.engaged, "action": a.action, "cause": a.cause, "scale": float(a.scale),
-            "obstacle_m": opt(a.obstacle_m), "ledge_m": opt(a.ledge_m), "vision_age": opt(a.vision_age),
-            "reason": a.reason}
+    return {
+        "engaged": a.engaged,
+        "action": a.action,
+        "cause": a.cause,
+        "scale": float(a.scale),
+        "obstacle_m": opt(a.obstacle_m),
+        "ledge_m": opt(a.ledge_m),
+        "vision_age": opt(a.vision_age),
+        "reason": a.reason,
+    }
 
 
 def encode_state(state: RobotState) -> bytes:
@@ -543,8 +550,9 @@ def encode_info(info: InfoReply) -> bytes:
 
 def encode_config(reply: ConfigReply) -> bytes:
     """ConfigReply -> msgpack bytes."""
-    return _pack({"schema": SCHEMA_VERSION, "robot_id": reply.robot_id, "robot": dict(reply.robot),
-                  "edge": dict(reply.edge)})
+    return _pack(
+        {"schema": SCHEMA_VERSION, "robot_id": reply.robot_id, "robot": dict(reply.robot), "edge": dict(reply.edge)}
+    )
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -594,8 +602,7 @@ def _parse(payload: object, limit: int, *, nested: bool = False) -> dict[str, An
         raise ProtocolError(Reason.SIZE, f"payload of {len(payload)} bytes exceeds {limit}")
     try:
         if nested:
-            obj = msgpack.unpackb(payload, raw=False, strict_map_key=True, use_list=True,
-                                  object_pairs_hook=_unique_map)
+            obj = msgpack.unpackb(payload, raw=False, strict_map_key=True, use_list=True, object_pairs_hook=_unique_map)
         else:
             obj = msgpack.unpackb(payload, raw=False, strict_map_key=True, use_list=True)
     except Exception as exc:  # msgpack raises several unrelated types for bad input; all mean the same
@@ -646,15 +653,17 @@ class _Fields:
 
     # typed readers ----------------------------------------------------------------------------------
 
-    def number(self, key: str, lo: float, hi: float, *, required: bool = True, default: float = 0.0,
-               nullable: bool = False) -> Any:
+    def number(
+        self, key: str, lo: float, hi: float, *, required: bool = True, default: float = 0.0, nullable: bool = False
+    ) -> Any:
         value = self.raw(key, required=required, default=default)
         if value is None and nullable:
             return None
         return check_number(self._name(key), value, lo, hi)
 
-    def integer(self, key: str, lo: int, hi: int, *, required: bool = True, default: int = 0,
-                nullable: bool = False) -> Any:
+    def integer(
+        self, key: str, lo: int, hi: int, *, required: bool = True, default: int = 0, nullable: bool = False
+    ) -> Any:
         value = self.raw(key, required=required, default=default)
         if value is None and nullable:
             return None
@@ -668,8 +677,16 @@ class _Fields:
             raise ProtocolError(Reason.TYPE, f"{self._name(key)} = {value!r}: expected a bool")
         return value
 
-    def text(self, key: str, *, max_len: int = MAX_NAME, required: bool = True, default: str | None = None,
-             nullable: bool = False, choices: tuple[str, ...] | None = None) -> Any:
+    def text(
+        self,
+        key: str,
+        *,
+        max_len: int = MAX_NAME,
+        required: bool = True,
+        default: str | None = None,
+        nullable: bool = False,
+        choices: tuple[str, ...] | None = None,
+    ) -> Any:
         value = self.raw(key, required=required, default=default)
         if value is None and nullable:
             return None
@@ -736,10 +753,20 @@ def validate_intent(intent: Intent, *, sigma_max: float = SIGMA_LIMIT) -> Intent
 def _loose_intent_dict(intent: Intent) -> dict[str, Any]:
     # Like intent_to_dict but without coercions, so that validation sees the caller's real types.
     out = {
-        "schema": SCHEMA_VERSION, "seq": intent.seq, "sent": intent.sent, "console": intent.console_id,
-        "epoch": intent.epoch, "sigma_x": intent.sigma_x, "sigma_y": intent.sigma_y, "estop": intent.estop,
-        "reset": intent.reset, "cog_shift": intent.cog_shift, "orientation": intent.orientation,
-        "manoeuvre": intent.manoeuvre, "control": intent.control, **_assist_fields(intent),
+        "schema": SCHEMA_VERSION,
+        "seq": intent.seq,
+        "sent": intent.sent,
+        "console": intent.console_id,
+        "epoch": intent.epoch,
+        "sigma_x": intent.sigma_x,
+        "sigma_y": intent.sigma_y,
+        "estop": intent.estop,
+        "reset": intent.reset,
+        "cog_shift": intent.cog_shift,
+        "orientation": intent.orientation,
+        "manoeuvre": intent.manoeuvre,
+        "control": intent.control,
+        **_assist_fields(intent),
     }
     if intent.controllers is not None:
         controllers = intent.controllers
@@ -796,8 +823,9 @@ def _controllers(name: str, value: object, *, nullable: bool = False) -> tuple[s
         raise ProtocolError(Reason.TYPE, f"{name}: expected an array")
     controllers = tuple(check_text(f"{name}[{i}]", v, choices=CONTROLLERS) for i, v in enumerate(value))
     if list(controllers) != [c for c in CONTROLLERS if c in controllers]:
-        raise ProtocolError(Reason.RANGE, f"{name} = {list(controllers)}: expected a subset of "
-                            f"{list(CONTROLLERS)} in that order")
+        raise ProtocolError(
+            Reason.RANGE, f"{name} = {list(controllers)}: expected a subset of {list(CONTROLLERS)} in that order"
+        )
     return controllers
 
 
@@ -935,9 +963,21 @@ def decode_state(payload: object) -> RobotState:
     assist_raw = top.raw("assist", required=False)  # optional: an edge without assistance leaves it out
     assist = None if assist_raw is None else _assist_fields_of(assist_raw)
     top.done()
-    return RobotState(robot_id=robot_id, seq=seq, time=time, pressures=pressures, gait=gait, pose=pose,
-                      safety=safety, intent=echo, rejected=rejected, loop=loop, devices=devices, errors=errors,
-                      assist=assist)
+    return RobotState(
+        robot_id=robot_id,
+        seq=seq,
+        time=time,
+        pressures=pressures,
+        gait=gait,
+        pose=pose,
+        safety=safety,
+        intent=echo,
+        rejected=rejected,
+        loop=loop,
+        devices=devices,
+        errors=errors,
+        assist=assist,
+    )
 
 
 def _assist_fields_of(raw: object) -> AssistStatus:

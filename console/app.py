@@ -107,8 +107,9 @@ class TetraConsole(App[int]):
         c = self.settings.console
         self.depth = DepthPanel(max_range=c.max_range, colormap=c.colormap, near_warning=c.near_warning, id="depth")
         self.stick_view = StickView(self.robot_config.joystick, self.robot_config.gait, id="stick")
-        self.pressures = PressureBars(p_max=self.robot_config.pressure.p_max, rest=self.robot_config.pressure.offset,
-                                      id="pressures")
+        self.pressures = PressureBars(
+            p_max=self.robot_config.pressure.p_max, rest=self.robot_config.pressure.offset, id="pressures"
+        )
         self.robot_panel = RobotPanel(id="robot")
         self.link_panel = LinkPanel(id="link")
         self.trail = Trail(period=self.robot_config.gait.period)
@@ -175,8 +176,7 @@ class TetraConsole(App[int]):
         self.stick_view.set_rows(next(rows for at_least, rows in STICK_ROWS if height >= at_least))
 
     def _show_too_small(self, width: int, height: int) -> None:
-        text = Text(f"terminal too small: needs {MIN_SIZE[0]}x{MIN_SIZE[1]}, have {width}x{height}\n\n",
-                    style="bold")
+        text = Text(f"terminal too small: needs {MIN_SIZE[0]}x{MIN_SIZE[1]}, have {width}x{height}\n\n", style="bold")
         text.append_text(safety_line(self.last_status))
         text.append("\n\nq quits · e is still the E-STOP", style="dim")
         self.too_small.update(text)
@@ -189,8 +189,18 @@ class TetraConsole(App[int]):
             return
         h = frame.header
         hint = DepthHint.of_map(frame)
-        self.depth.show(DepthFrame(frame.depth, frame.nearest, h.sequence, h.valid_fraction, h.calibrated,
-                                   obstacle_marks(h), marker=hint.marker_in_map), self.clock())
+        self.depth.show(
+            DepthFrame(
+                frame.depth,
+                frame.nearest,
+                h.sequence,
+                h.valid_fraction,
+                h.calibrated,
+                obstacle_marks(h),
+                marker=hint.marker_in_map,
+            ),
+            self.clock(),
+        )
         self.camera.note_map(hint)
         self.maps_drawn += 1
         self._drawn.append(self.clock())
@@ -242,8 +252,9 @@ class TetraConsole(App[int]):
         if status.pose is not None:
             self.trail.add_pose(*status.pose)
         if state is not None and online(status):
-            self.trail.add_gait(state.time, state.gait.mode, state.gait.rho3, state.gait.rho4,
-                                self.robot_config.gait.rho_max)
+            self.trail.add_gait(
+                state.time, state.gait.mode, state.gait.rho3, state.gait.rho4, self.robot_config.gait.rho_max
+            )
         self.trail_view.show(self.clock())
         titles = self.trail_view.titles()
         if titles != self._trail_titles:  # a new border repaints the whole box: only when the words change
@@ -263,8 +274,13 @@ class TetraConsole(App[int]):
             feed = images.status()
             camera = state.devices.camera if state is not None else {}
             connected = camera.get("connected")
-            self.camera.tick(self.clock(), age=feed.age, rate=feed.rate, robot_alive=status.robot_alive,
-                             camera_connected=connected if isinstance(connected, bool) else None)
+            self.camera.tick(
+                self.clock(),
+                age=feed.age,
+                rate=feed.rate,
+                robot_alive=status.robot_alive,
+                camera_connected=connected if isinstance(connected, bool) else None,
+            )
         self.set_class(not fresh, "-offline")
         self.set_class(state is not None and state.safety.estop_latched, "-estop")
 
@@ -369,8 +385,13 @@ def build_parser() -> argparse.ArgumentParser:
         description="The operator console: drive a tetra robot over Zenoh from its depth map (Textual TUI).",
     )
     parser.add_argument("--robot", help="robot id (its Zenoh namespace tetra/<id>/); default from the config")
-    parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                        help="Zenoh endpoint to connect to, e.g. tcp/192.168.1.20:7447 (repeatable)")
+    parser.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="Zenoh endpoint to connect to, e.g. tcp/192.168.1.20:7447 (repeatable)",
+    )
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to listen on")
     parser.add_argument("--mode", choices=("peer", "client"), help="Zenoh mode (default peer)")
     parser.add_argument("--config", type=Path, help="console TOML file (see docs/console.md)")
@@ -380,24 +401,46 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--console-id", help="this console's id (default <hostname>-<pid>)")
     parser.add_argument("--rate", type=float, help="intent rate in Hz (default 50)")
     parser.add_argument("--watch", action="store_true", help="do not ask for control at start")
-    parser.add_argument("--headless", action="store_true",
-                        help="no TUI: run the link and print one status line a second (see console/headless.py)")
+    parser.add_argument(
+        "--headless",
+        action="store_true",
+        help="no TUI: run the link and print one status line a second (see console/headless.py)",
+    )
     parser.add_argument("--duration", type=float, help="s, with --headless: stop after this long")
-    parser.add_argument("--camera-view", choices=VIEW_MODES, default="auto",
-                        help="draw the camera with the terminal's graphics protocol if it has one (auto, the "
-                             "default), or force half-block cells, Kitty's protocol or Sixel")
-    parser.add_argument("--layout", choices=("auto", *LAYOUTS), default="auto",
-                        help="views at start (v switches): depth, camera, side by side, overlay; auto = depth "
-                             "until the first camera image, then side by side")
-    parser.add_argument("--record", metavar="FILE.mcap", default=None,
-                        help="record every message of this robot to an MCAP file (docs/recording.md)")
-    parser.add_argument("--web", action="store_true",
-                        help="serve the console to a browser instead (console/web.py): one console per page, "
-                             "behind an access token")
-    parser.add_argument("--web-host", default="127.0.0.1", metavar="ADDRESS",
-                        help="with --web: address to bind (default 127.0.0.1, this machine only)")
-    parser.add_argument("--web-port", type=int, default=8470, metavar="PORT",
-                        help="with --web: TCP port (default 8470)")
+    parser.add_argument(
+        "--camera-view",
+        choices=VIEW_MODES,
+        default="auto",
+        help="draw the camera with the terminal's graphics protocol if it has one (auto, the "
+        "default), or force half-block cells, Kitty's protocol or Sixel",
+    )
+    parser.add_argument(
+        "--layout",
+        choices=("auto", *LAYOUTS),
+        default="auto",
+        help="views at start (v switches): depth, camera, side by side, overlay; auto = depth "
+        "until the first camera image, then side by side",
+    )
+    parser.add_argument(
+        "--record",
+        metavar="FILE.mcap",
+        default=None,
+        help="record every message of this robot to an MCAP file (docs/recording.md)",
+    )
+    parser.add_argument(
+        "--web",
+        action="store_true",
+        help="serve the console to a browser instead (console/web.py): one console per page, behind an access token",
+    )
+    parser.add_argument(
+        "--web-host",
+        default="127.0.0.1",
+        metavar="ADDRESS",
+        help="with --web: address to bind (default 127.0.0.1, this machine only)",
+    )
+    parser.add_argument(
+        "--web-port", type=int, default=8470, metavar="PORT", help="with --web: TCP port (default 8470)"
+    )
     # set by the web server on each page's console process: the page's gamepad arrives through the web driver
     parser.add_argument("--web-page", action="store_true", help=argparse.SUPPRESS)
     return parser
@@ -499,8 +542,15 @@ def main(argv: list[str]) -> int:
             return run_headless(link, sys.stdout, duration=args.duration)
         # before Textual owns the terminal: textual-image asks it which graphics protocol it speaks
         graphics = detect_graphics(args.camera_view)
-        app = TetraConsole(link, robot_id=settings.console.robot, settings=settings, robot_config=robot_config,
-                           camera_graphics=graphics, layout=args.layout, driver_class=driver_class)
+        app = TetraConsole(
+            link,
+            robot_id=settings.console.robot,
+            settings=settings,
+            robot_config=robot_config,
+            camera_graphics=graphics,
+            layout=args.layout,
+            driver_class=driver_class,
+        )
         try:
             app.run()
         finally:

@@ -34,7 +34,11 @@ from common.protocol import COG_SHIFT_CHOICES, MANOEUVRE_CHOICES, ORIENTATION_CO
 from console.input.base import StickSample
 
 CLOSED_LOOP_CHOICES: tuple[tuple[str, tuple[str, ...] | None], ...] = (
-    ("auto", None), ("off", ()), ("yaw_rate", ("yaw_rate",)), ("roll", ("roll",)))
+    ("auto", None),
+    ("off", ()),
+    ("yaw_rate", ("yaw_rate",)),
+    ("roll", ("roll",)),
+)
 """The operator's closed-loop switch (``k``), label and intent ``controllers``: "auto" leaves the field out (every
 controller the edge's ``[steering]`` switches on), "off" none, else only the one named (docs/protocol.md)."""
 
@@ -160,8 +164,11 @@ class OperatorControls:
                 if not self._adopted or not (mine or self._held_last):
                     self._orientation = reported
                     self._adopted = True
-                elif mine and self._last_reported is not None and reported not in (self._last_reported,
-                                                                                  self._orientation):
+                elif (
+                    mine
+                    and self._last_reported is not None
+                    and reported not in (self._last_reported, self._orientation)
+                ):
                     # The robot changed its orientation by itself (the edge's automatic remap after a
                     # topple): adopt it, so that choosing the old orientation again is a change the edge sees.
                     self._orientation = reported

@@ -30,7 +30,7 @@ def tcp_address(endpoint: str) -> tuple[str, int] | None:
 
 
 def probe(endpoint: str, timeout: float = PROBE_TIMEOUT) -> str:
-    """"reachable", "refused", "unreachable: <why>", "timed out" or "not probed" (another protocol)."""
+    """ "reachable", "refused", "unreachable: <why>", "timed out" or "not probed" (another protocol)."""
     address = tcp_address(endpoint)
     if address is None:
         return "not probed"

@@ -30,14 +30,18 @@ def status_line(elapsed: float, status: LinkStatus) -> str:
         robot = "mode=- rho3=- rho4=- estop=- watchdog=-"
     else:
         safety = state.safety
-        robot = (f"mode={state.gait.mode} rho3={state.gait.rho3:.3f} rho4={state.gait.rho4:.3f} "
-                 f"estop={'latched' if safety.estop_latched else 'no'} "
-                 f"watchdog={'tripped' if safety.watchdog_tripped else 'ok'}")
+        robot = (
+            f"mode={state.gait.mode} rho3={state.gait.rho3:.3f} rho4={state.gait.rho4:.3f} "
+            f"estop={'latched' if safety.estop_latched else 'no'} "
+            f"watchdog={'tripped' if safety.watchdog_tripped else 'ok'}"
+        )
     age = "-" if status.state_age is None else f"{status.state_age:.2f}"
     rt = "-" if status.round_trip is None else f"{status.round_trip:.3f}"
     rejected = sum(state.rejected.values()) if state is not None else 0
-    return (f"t={elapsed:.1f} robot={online} control={control} {robot} state_age={age} "
-            f"maps={status.map_rate:.1f}/s rt={rt} rejected={rejected}")
+    return (
+        f"t={elapsed:.1f} robot={online} control={control} {robot} state_age={age} "
+        f"maps={status.map_rate:.1f}/s rt={rt} rejected={rejected}"
+    )
 
 
 def run_headless(link: Link, out: TextIO, *, duration: float | None = None, interval: float = 1.0) -> int:

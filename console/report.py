@@ -213,18 +213,32 @@ def load_run(path: str | Path, *, progress: Any = None) -> RunData:
     return run
 
 
-def _add_state(run: RunData, t: float, obj: dict[str, Any], pending: dict[tuple[str, int, int], float],
-               seen_echo: set[tuple[str, int, int]]) -> None:
+def _add_state(
+    run: RunData,
+    t: float,
+    obj: dict[str, Any],
+    pending: dict[tuple[str, int, int], float],
+    seen_echo: set[tuple[str, int, int]],
+) -> None:
     gait, loop, safety = obj["gait"], obj["loop"], obj["safety"]
     # Read everything first, then append: a bad field leaves every series the same length.
     pressures = [float(p) for p in obj["pressures"]]
     if len(pressures) != 12:
         raise ValueError("expected 12 pressures")
     top = obj["pose"]["top_limb"]
-    row = (pressures, str(gait["mode"]), float(gait["rho3"]), float(gait["rho4"]), int(gait["orientation"]),
-           top if isinstance(top, int) else None, str(safety["state"]), bool(safety["watchdog_tripped"]),
-           bool(safety["estop_latched"]),
-           (float(loop["jitter_p50"]), float(loop["jitter_p99"]), float(loop["jitter_max"])), int(loop["overruns"]))
+    row = (
+        pressures,
+        str(gait["mode"]),
+        float(gait["rho3"]),
+        float(gait["rho4"]),
+        int(gait["orientation"]),
+        top if isinstance(top, int) else None,
+        str(safety["state"]),
+        bool(safety["watchdog_tripped"]),
+        bool(safety["estop_latched"]),
+        (float(loop["jitter_p50"]), float(loop["jitter_p99"]), float(loop["jitter_max"])),
+        int(loop["overruns"]),
+    )
     rejected = {str(k): int(v) for k, v in obj["rejected"].items()}
     (p, mode, rho3, rho4, orientation, top_limb, safety_state, watchdog, estop, jitter, overruns) = row
     run.st_t.append(t)
@@ -343,8 +357,9 @@ def summary_figures(run: RunData) -> list[tuple[str, str]]:
     if started:
         rows.append(("started (UTC)", started))
     rows.append(("duration", f"{run.end_s:.1f} s"))
-    rows.append(("file", "complete" if run.complete else
-                 f"cut off: read to byte {run.truncated_at} ({run.read_error})"))
+    rows.append(
+        ("file", "complete" if run.complete else f"cut off: read to byte {run.truncated_at} ({run.read_error})")
+    )
     end = run.metadata.get("tetra.recording.end", {})
     if end:
         rows.append(("recorder drops", f"{end.get('dropped', '?')} of {end.get('received', '?')} messages"))
@@ -363,9 +378,17 @@ def summary_figures(run: RunData) -> list[tuple[str, str]]:
         length = float(np.sum(np.hypot(*np.diff(xy, axis=0).T))) if len(xy) > 1 else 0.0
         net = float(np.hypot(*(xy[-1] - xy[0])))
         speed = _mean_speed(run)
-        rows.append(("path", f"{length * 1e3:.0f} mm travelled, {net * 1e3:.0f} mm net, "
-                             + (f"mean speed {speed * 1e3:.1f} mm/s (over one-period means, while driven)"
-                                if speed is not None else "mean speed - (never driven)")))
+        rows.append(
+            (
+                "path",
+                f"{length * 1e3:.0f} mm travelled, {net * 1e3:.0f} mm net, "
+                + (
+                    f"mean speed {speed * 1e3:.1f} mm/s (over one-period means, while driven)"
+                    if speed is not None
+                    else "mean speed - (never driven)"
+                ),
+            )
+        )
         yaw = np.unwrap(np.asarray([v for v in run.yaw if math.isfinite(v)]))
         if len(yaw) > 1:
             rows.append(("heading change", f"{math.degrees(float(yaw[-1] - yaw[0])):+.0f} deg"))
@@ -374,8 +397,12 @@ def summary_figures(run: RunData) -> list[tuple[str, str]]:
     if run.jitter:
         p99 = np.array([j[1] for j in run.jitter]) * 1e3
         mx = np.array([j[2] for j in run.jitter]) * 1e3
-        rows.append(("loop jitter", f"p99 median {np.median(p99):.2f} ms, worst max {mx.max():.2f} ms, "
-                                    f"overruns {run.overruns[-1]}"))
+        rows.append(
+            (
+                "loop jitter",
+                f"p99 median {np.median(p99):.2f} ms, worst max {mx.max():.2f} ms, overruns {run.overruns[-1]}",
+            )
+        )
     if run.echo_latency:
         lat = np.array(run.echo_latency) * 1e3
         rows.append(("command echo latency", f"median {np.median(lat):.1f} ms, p99 {np.percentile(lat, 99):.1f} ms"))
@@ -395,10 +422,21 @@ def summary_figures(run: RunData) -> list[tuple[str, str]]:
 
 
 def _style() -> dict[str, Any]:
-    return {"font.size": 8, "axes.titlesize": 9, "axes.labelsize": 8, "legend.fontsize": 7,
-            "xtick.labelsize": 7, "ytick.labelsize": 7, "axes.grid": True, "grid.alpha": 0.3,
-            "axes.spines.top": False, "axes.spines.right": False, "savefig.dpi": DPI,
-            "figure.dpi": DPI, "lines.linewidth": 0.9}
+    return {
+        "font.size": 8,
+        "axes.titlesize": 9,
+        "axes.labelsize": 8,
+        "legend.fontsize": 7,
+        "xtick.labelsize": 7,
+        "ytick.labelsize": 7,
+        "axes.grid": True,
+        "grid.alpha": 0.3,
+        "axes.spines.top": False,
+        "axes.spines.right": False,
+        "savefig.dpi": DPI,
+        "figure.dpi": DPI,
+        "lines.linewidth": 0.9,
+    }
 
 
 def _no_data(ax: Any, text: str, *, shared_x: bool = False) -> None:
@@ -436,8 +474,7 @@ def fig_pressures(run: RunData, plt: Any) -> Any:
 
 
 def fig_gait(run: RunData, plt: Any) -> Any:
-    fig, axes = plt.subplots(3, 1, figsize=(WIDTH, 5.0), sharex=True,
-                             gridspec_kw={"height_ratios": [1.2, 1.0, 1.2]})
+    fig, axes = plt.subplots(3, 1, figsize=(WIDTH, 5.0), sharex=True, gridspec_kw={"height_ratios": [1.2, 1.0, 1.2]})
     ax_stick, ax_mode, ax_rho = axes
     if run.in_t:
         ax_stick.plot(run.in_t, run.sigma_x, color=LIMB_COLOURS[0], label=r"$\sigma_x$ (turn)")
@@ -445,8 +482,11 @@ def fig_gait(run: RunData, plt: Any) -> Any:
         ax_stick.legend(ncol=2, loc="upper right", frameon=False)
         ax_stick.set_ylabel("stick")
     else:
-        _no_data(ax_stick, "no intents recorded (a separate recorder must reach the console: docs/recording.md)",
-                 shared_x=True)
+        _no_data(
+            ax_stick,
+            "no intents recorded (a separate recorder must reach the console: docs/recording.md)",
+            shared_x=True,
+        )
     if run.st_t:
         try:
             from common.joystick import GaitMode
@@ -498,8 +538,18 @@ def fig_path(run: RunData, plt: Any) -> Any:
     idx = np.arange(0, len(t), step)
     idx = idx[ok[idx]]
     if len(idx):
-        ax.quiver(x[idx], y[idx], np.cos(yaw[idx]), np.sin(yaw[idx]), angles="xy", scale_units="xy",
-                  scale=1.0 / (0.08 * span), width=0.004, color="0.25", label="heading")
+        ax.quiver(
+            x[idx],
+            y[idx],
+            np.cos(yaw[idx]),
+            np.sin(yaw[idx]),
+            angles="xy",
+            scale_units="xy",
+            scale=1.0 / (0.08 * span),
+            width=0.004,
+            color="0.25",
+            label="heading",
+        )
     ax.plot(x[0], y[0], "o", color="#009E73", ms=6, label="start")
     ax.plot(x[-1], y[-1], "s", color="#0072B2", ms=6, label="end")
     for i, (tt, a, b) in enumerate(_topples(run)):
@@ -523,8 +573,9 @@ def fig_timing(run: RunData, plt: Any) -> Any:
         j = np.asarray(run.jitter) * 1e3
         top = max(float(j.max()), 1e-3)
         bins = np.linspace(0.0, top * 1.05, 40)
-        for k, (label, colour) in enumerate((("p50", LIMB_COLOURS[2]), ("p99", LIMB_COLOURS[0]),
-                                             ("max", LIMB_COLOURS[1]))):
+        for k, (label, colour) in enumerate(
+            (("p50", LIMB_COLOURS[2]), ("p99", LIMB_COLOURS[0]), ("max", LIMB_COLOURS[1]))
+        ):
             ax_j.hist(j[:, k], bins=bins, histtype="step", color=colour, label=label, lw=1.0)
         ax_j.set_yscale("log")
         ax_j.set_xlabel("period error (ms)")
@@ -578,8 +629,13 @@ def fig_maps(run: RunData, plt: Any) -> Any:
     return fig
 
 
-_DRAW: Final = {"pressures.png": fig_pressures, "gait.png": fig_gait, "path.png": fig_path,
-                "timing.png": fig_timing, "maps.png": fig_maps}
+_DRAW: Final = {
+    "pressures.png": fig_pressures,
+    "gait.png": fig_gait,
+    "path.png": fig_path,
+    "timing.png": fig_timing,
+    "maps.png": fig_maps,
+}
 
 
 def write_report(recording: str | Path, out_dir: str | Path, *, progress: Any = None) -> list[Path]:
@@ -616,8 +672,8 @@ def _index(run: RunData, name: str) -> str:
         "gait.png": "Stick input, gait mode and the limb-tip radii rho3, rho4 over time.",
         "path.png": "Path and heading seen from above, coloured by time; X marks a topple (old -> new top limb).",
         "timing.png": "Control-loop jitter of the edge (windowed p50/p99/max per state), command latency "
-                      "(recorder receipt of an intent to the first state echoing it: includes up to one state "
-                      "period) and the edge-side age of the intent in use.",
+        "(recorder receipt of an intent to the first state echoing it: includes up to one state "
+        "period) and the edge-side age of the intent in use.",
         "maps.png": "Disparity maps per second, their size and the nearest obstacle from their headers.",
     }
     lines = [f"# Session report: {name}", "", "| | |", "| --- | --- |"]
@@ -636,13 +692,21 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="tetra report", description=__doc__.splitlines()[0])
     parser.add_argument("recording", type=Path, help="MCAP file written by tetra record / --record")
     parser.add_argument("-o", "--output", type=Path, help="directory for the figures and index.md")
-    parser.add_argument("--foxglove", type=Path, metavar="OUT.mcap",
-                        help="instead of figures: write the live bridge's Foxglove channels (3D scene, depth images, "
-                             "plots) computed from the recording to a new MCAP file (docs/foxglove.md)")
+    parser.add_argument(
+        "--foxglove",
+        type=Path,
+        metavar="OUT.mcap",
+        help="instead of figures: write the live bridge's Foxglove channels (3D scene, depth images, "
+        "plots) computed from the recording to a new MCAP file (docs/foxglove.md)",
+    )
     parser.add_argument("--overwrite", action="store_true", help="with --foxglove: replace an existing file")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    parser.add_argument("--contact-sheet", type=Path, metavar="FILE.png",
-                        help="also write a contact sheet: recorded camera frames beside the depth map of each frame")
+    parser.add_argument(
+        "--contact-sheet",
+        type=Path,
+        metavar="FILE.png",
+        help="also write a contact sheet: recorded camera frames beside the depth map of each frame",
+    )
     args = parser.parse_args(argv)
     if (args.output is None) == (args.foxglove is None):
         parser.error("give -o DIR for the figures or --foxglove OUT.mcap")
@@ -680,8 +744,9 @@ def main(argv: list[str]) -> int:
         except (RecordingError, OSError, ValueError) as exc:
             print(f"tetra report: no contact sheet: {exc}", file=sys.stderr)
             return 1
-    print(f"tetra report: wrote {len(paths)} files to {args.output}/ (open {args.output / 'index.md'})",
-          file=sys.stderr)
+    print(
+        f"tetra report: wrote {len(paths)} files to {args.output}/ (open {args.output / 'index.md'})", file=sys.stderr
+    )
     return 0
 
 
@@ -703,12 +768,16 @@ def _export_main(args: Any, progress: Any) -> int:
         return 1
     except ImportError as exc:
         progress.close()
-        print(f"tetra report: --foxglove needs foxglove-sdk (pip install 'tetra-teleop[foxglove]'): {exc}",
-              file=sys.stderr)
+        print(
+            f"tetra report: --foxglove needs foxglove-sdk (pip install 'tetra-teleop[foxglove]'): {exc}",
+            file=sys.stderr,
+        )
         return 2
     progress.close()
     s = result.stats
-    print(f"tetra report: wrote {args.foxglove} ({s.states} states, {s.maps} maps, {s.images} images, {s.poses} "
-          f"poses, {s.intents} intents; {s.errors} unusable) - open it in Foxglove with deploy/foxglove/tetra.json",
-          file=sys.stderr)
+    print(
+        f"tetra report: wrote {args.foxglove} ({s.states} states, {s.maps} maps, {s.images} images, {s.poses} "
+        f"poses, {s.intents} intents; {s.errors} unusable) - open it in Foxglove with deploy/foxglove/tetra.json",
+        file=sys.stderr,
+    )
     return 0

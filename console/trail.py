@@ -61,7 +61,12 @@ def driven_distance(poses: Sequence[tuple[float, float, float]], period: float) 
 # -- dead reckoning from the commanded gait ----------------------------------------------------------------
 
 FORWARD_SPEED: tuple[tuple[float, float], ...] = (
-    (0.0, 0.0), (0.04, 0.0002), (0.068, 0.0046), (0.09, 0.0148), (0.105, 0.0211), (0.12, 0.0168),
+    (0.0, 0.0),
+    (0.04, 0.0002),
+    (0.068, 0.0046),
+    (0.09, 0.0148),
+    (0.105, 0.0211),
+    (0.12, 0.0168),
 )
 """(mean rho m, forward speed m/s): the simulated robot's forward crawl against the stick at a 2 s period
 (docs/simulation.md, "small sticks hardly propel"; the stick's v maps to rho one to one at sigma_max =

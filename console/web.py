@@ -81,8 +81,9 @@ def is_loopback(host: str) -> bool:
         return False
 
 
-async def relay_gamepad(websocket: Any, service_of: Callable[[], Any],
-                        clock: Callable[[], float] = time.monotonic) -> int:
+async def relay_gamepad(
+    websocket: Any, service_of: Callable[[], Any], clock: Callable[[], float] = time.monotonic
+) -> int:
     """Pass a page's gamepad readings from its WebSocket (aiohttp) to its console process (``service_of()``,
     textual-serve's AppService; None once it has gone) until either closes; the number of messages dropped as
     not readings. At most one reading per ``MIN_INTERVAL``; "not connected" when the socket closes."""
@@ -147,8 +148,9 @@ def make_server(argv: Sequence[str], host: str, port: int, token: str) -> Any:
             return value is not None and hmac.compare_digest(value.encode(), self.token.encode())
 
         @web.middleware
-        async def check_token(self, request: web.Request,
-                              handler: Callable[[web.Request], Awaitable[web.StreamResponse]]) -> web.StreamResponse:
+        async def check_token(
+            self, request: web.Request, handler: Callable[[web.Request], Awaitable[web.StreamResponse]]
+        ) -> web.StreamResponse:
             if request.path.startswith("/static/"):
                 return await handler(request)  # the page's script, styles and font: nothing that drives
             if request.path == "/":
@@ -199,8 +201,14 @@ def make_server(argv: Sequence[str], host: str, port: int, token: str) -> Any:
             service = None
             try:
                 await websocket.prepare(request)
-                service = AppService(self.command, write_bytes=websocket.send_bytes, write_str=websocket.send_str,
-                                     close=websocket.close, download_manager=self.download_manager, debug=self.debug)
+                service = AppService(
+                    self.command,
+                    write_bytes=websocket.send_bytes,
+                    write_str=websocket.send_str,
+                    close=websocket.close,
+                    download_manager=self.download_manager,
+                    debug=self.debug,
+                )
                 self.pages[page] = service
                 await service.start(width, height)
                 await self._process_messages(websocket, service)
@@ -228,8 +236,12 @@ def make_server(argv: Sequence[str], host: str, port: int, token: str) -> Any:
             shown = f"[{host}]" if ":" in host else host
             print(f"tetra console --web: open http://{shown}:{port}/?token={self.token}", flush=True)
             if not is_loopback(host):
-                print("tetra console --web: bound to a network address; plain HTTP, the token crosses it in clear "
-                      "(use a trusted network or an SSH tunnel)", file=sys.stderr, flush=True)
+                print(
+                    "tetra console --web: bound to a network address; plain HTTP, the token crosses it in clear "
+                    "(use a trusted network or an SSH tunnel)",
+                    file=sys.stderr,
+                    flush=True,
+                )
 
     return ConsoleServer()
 

@@ -26,8 +26,9 @@ log = logging.getLogger("tetra")
 
 
 @contextlib.contextmanager
-def stop_on_signals(stop: threading.Event | None = None,
-                    signals: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[threading.Event]:
+def stop_on_signals(
+    stop: threading.Event | None = None, signals: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM)
+) -> Iterator[threading.Event]:
     """Within the block, the first of ``signals`` sets ``stop`` (a new event if None), logged once; the previous
     handlers are restored on leaving it. Must be entered on the main thread (Python's rule for signal handlers)."""
     event = stop if stop is not None else threading.Event()

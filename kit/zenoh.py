@@ -124,13 +124,22 @@ def apply_overrides(conf: Any, overrides: Iterable[str]) -> None:
 
 def add_set_argument(parser: argparse.ArgumentParser) -> None:
     """``--set path=json5`` (repeatable): a Zenoh configuration key applied last."""
-    parser.add_argument("--set", dest="zenoh_set", action="append", default=[], metavar="PATH=JSON5",
-                        help="a Zenoh configuration key, applied last, e.g. --set transport/link/tx/lease=1000 "
-                             "(repeatable)")
+    parser.add_argument(
+        "--set",
+        dest="zenoh_set",
+        action="append",
+        default=[],
+        metavar="PATH=JSON5",
+        help="a Zenoh configuration key, applied last, e.g. --set transport/link/tx/lease=1000 (repeatable)",
+    )
 
 
 def loopback(*, listen: Sequence[int] = (), connect: Sequence[int] = (), mode: ZenohMode = "peer") -> ZenohSettings:
     """Settings for a session on 127.0.0.1 with scouting off (tests, benches and the demo)."""
-    return ZenohSettings(mode=mode, listen=tuple(f"tcp/127.0.0.1:{p}" for p in listen),
-                         connect=tuple(f"tcp/127.0.0.1:{p}" for p in connect),
-                         multicast_scouting=False, gossip_scouting=False)
+    return ZenohSettings(
+        mode=mode,
+        listen=tuple(f"tcp/127.0.0.1:{p}" for p in listen),
+        connect=tuple(f"tcp/127.0.0.1:{p}" for p in connect),
+        multicast_scouting=False,
+        gossip_scouting=False,
+    )

@@ -258,9 +258,12 @@ def run(link: PilotLink, stick: PlannerStick, heading_deg: float, distance: floa
                 next_print = now + 1.0
                 d = step.decision
                 goal = f"{d.goal_distance:.2f} m" if d is not None else "?"
-                print(f"t={now - started:.1f} {step.activity} stick=({step.sigma_x:+.3f},{step.sigma_y:+.3f}) "
-                      f"goal {goal} pose={localiser.source} "
-                      f"assist={state.assist.action if state is not None and state.assist else '-'}", flush=True)
+                print(
+                    f"t={now - started:.1f} {step.activity} stick=({step.sigma_x:+.3f},{step.sigma_y:+.3f}) "
+                    f"goal {goal} pose={localiser.source} "
+                    f"assist={state.assist.action if state is not None and state.assist else '-'}",
+                    flush=True,
+                )
             if step.finished is not None:
                 print(f"tetra pilot: finished: {step.finished}", flush=True)
                 status_code = 3 if step.finished.startswith("estop") else 0

@@ -282,8 +282,10 @@ class Planner:
         error = wrap(direction - pose.heading)
         # progress is watched whatever the robot does: crawling and turning by turns on the same spot (a bump it
         # cannot climb, the heading swinging across the turn threshold) is being stuck too
-        if self._progress is None or math.hypot(pose.x - self._progress.x,
-                                                pose.y - self._progress.y) >= c.stuck_progress_m:
+        if (
+            self._progress is None
+            or math.hypot(pose.x - self._progress.x, pose.y - self._progress.y) >= c.stuck_progress_m
+        ):
             self._progress = _Progress(now, pose.x, pose.y)
         if abs(error) > math.radians(c.turn_threshold_deg):
             self._guard_stop_since = None

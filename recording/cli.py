@@ -30,8 +30,9 @@ log = logging.getLogger("tetra.record")
 class Progress:
     """A one-line progress bar on a terminal, or a line every few seconds elsewhere (logs, CI)."""
 
-    def __init__(self, label: str, *, stream: IO[str] | None = None, enabled: bool = True,
-                 unit: str = "MB", scale: float = 1e6) -> None:
+    def __init__(
+        self, label: str, *, stream: IO[str] | None = None, enabled: bool = True, unit: str = "MB", scale: float = 1e6
+    ) -> None:
         self._label = label
         self._stream = stream if stream is not None else sys.stderr
         self._enabled = enabled
@@ -54,8 +55,10 @@ class Progress:
             return
         self._last = now
         frac = min(1.0, done / total) if total > 0 else 1.0
-        text = (f"{self._label} {frac * 100:5.1f}% {done / self._scale:.1f}/{total / self._scale:.1f} {self._unit}"
-                f" {now - self._t0:.0f} s{(' ' + self.extra) if self.extra else ''}")
+        text = (
+            f"{self._label} {frac * 100:5.1f}% {done / self._scale:.1f}/{total / self._scale:.1f} {self._unit}"
+            f" {now - self._t0:.0f} s{(' ' + self.extra) if self.extra else ''}"
+        )
         if self._tty:
             width = 24
             filled = int(frac * width)
@@ -78,8 +81,12 @@ class Progress:
 
 def add_record_argument(parser: argparse.ArgumentParser) -> None:
     """``--record FILE.mcap``: the option the edge and the console offer (see :func:`start_recording`)."""
-    parser.add_argument("--record", metavar="FILE.mcap", default=None,
-                        help="record every message of this robot to an MCAP file (tetra replay / tetra report)")
+    parser.add_argument(
+        "--record",
+        metavar="FILE.mcap",
+        default=None,
+        help="record every message of this robot to an MCAP file (tetra replay / tetra report)",
+    )
 
 
 def start_recording(path: str | os.PathLike[str] | None, robot_id: str, session: Any) -> Recorder | None:
@@ -98,8 +105,9 @@ def start_recording(path: str | os.PathLike[str] | None, robot_id: str, session:
         return None
 
 
-def open_recording(path: str | os.PathLike[str] | None, robot_id: str,
-                   metadata: Mapping[str, str] | None = None) -> Recorder | None:
+def open_recording(
+    path: str | os.PathLike[str] | None, robot_id: str, metadata: Mapping[str, str] | None = None
+) -> Recorder | None:
     """An opened :class:`Recorder` subscribed to nothing, or None if ``path`` is None or it cannot open.
 
     The ``tetra edge --record`` hook: the edge feeds it its own traffic in-process (every state, map and
@@ -124,13 +132,20 @@ def open_recording(path: str | os.PathLike[str] | None, robot_id: str,
 def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
     """--config, --connect, --listen, --mode: how tetra record / replay join the network."""
     parser.add_argument("--config", type=Path, help="Zenoh JSON5 configuration (see deploy/zenoh/)")
-    parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                        help="endpoint to connect to, e.g. tcp/192.0.2.10:7447 (repeatable)")
-    parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
-                        help="endpoint to listen on (repeatable)")
+    parser.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to connect to, e.g. tcp/192.0.2.10:7447 (repeatable)",
+    )
+    parser.add_argument(
+        "--listen", action="append", default=[], metavar="ENDPOINT", help="endpoint to listen on (repeatable)"
+    )
     parser.add_argument("--mode", choices=("peer", "client"), help="Zenoh mode (default: the file's, else peer)")
-    parser.add_argument("--no-multicast", action="store_true",
-                        help="disable multicast scouting (use with --connect/--listen)")
+    parser.add_argument(
+        "--no-multicast", action="store_true", help="disable multicast scouting (use with --connect/--listen)"
+    )
 
 
 def zenoh_config(args: argparse.Namespace) -> Any:
@@ -161,24 +176,42 @@ def zenoh_config(args: argparse.Namespace) -> Any:
 
 def main(argv: list[str]) -> int:
     """Entry point of ``tetra record --robot <id> -o run.mcap``."""
-    parser = argparse.ArgumentParser(prog="tetra record",
-                                     description="Record a robot's Zenoh traffic (tetra/<id>/**) to an MCAP file.")
+    parser = argparse.ArgumentParser(
+        prog="tetra record", description="Record a robot's Zenoh traffic (tetra/<id>/**) to an MCAP file."
+    )
     parser.add_argument("--robot", required=True, help="robot id (records tetra/<id>/**)")
     parser.add_argument("-o", "--output", required=True, type=Path, help="MCAP file to write")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing file")
     parser.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
-    parser.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK_SIZE // 1024, metavar="KiB",
-                        help=f"close a chunk at this size (default {DEFAULT_CHUNK_SIZE // 1024})")
-    parser.add_argument("--flush-interval", type=float, default=DEFAULT_FLUSH_INTERVAL, metavar="S",
-                        help="close a chunk after this long: the most a crash loses "
-                        f"(default {DEFAULT_FLUSH_INTERVAL})")
+    parser.add_argument(
+        "--chunk-size",
+        type=int,
+        default=DEFAULT_CHUNK_SIZE // 1024,
+        metavar="KiB",
+        help=f"close a chunk at this size (default {DEFAULT_CHUNK_SIZE // 1024})",
+    )
+    parser.add_argument(
+        "--flush-interval",
+        type=float,
+        default=DEFAULT_FLUSH_INTERVAL,
+        metavar="S",
+        help=f"close a chunk after this long: the most a crash loses (default {DEFAULT_FLUSH_INTERVAL})",
+    )
     parser.add_argument("--no-fsync", action="store_true", help="do not fsync after each flush")
-    parser.add_argument("--queue-mb", type=float, default=DEFAULT_QUEUE_BYTES / 2**20, metavar="MB",
-                        help="bound of the receive queue; beyond it messages are dropped and counted")
+    parser.add_argument(
+        "--queue-mb",
+        type=float,
+        default=DEFAULT_QUEUE_BYTES / 2**20,
+        metavar="MB",
+        help="bound of the receive queue; beyond it messages are dropped and counted",
+    )
     parser.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
-    parser.add_argument("--no-foxglove-images", action="store_true",
-                        help="do not add, beside each map and camera image, its depth image (foxglove.RawImage) and "
-                             "picture (foxglove.CompressedImage) that Foxglove shows: about 1 ms of CPU per map")
+    parser.add_argument(
+        "--no-foxglove-images",
+        action="store_true",
+        help="do not add, beside each map and camera image, its depth image (foxglove.RawImage) and "
+        "picture (foxglove.CompressedImage) that Foxglove shows: about 1 ms of CPU per map",
+    )
     parser.add_argument("-q", "--quiet", action="store_true", help="no periodic status line")
     add_zenoh_arguments(parser)
     args = parser.parse_args(argv)
@@ -190,14 +223,24 @@ def main(argv: list[str]) -> int:
         config = zenoh_config(args)
         well_known = not args.no_foxglove_images
         if well_known and not wellknown.available():  # an optional extra missing must not stop a recording
-            print("tetra record: foxglove-sdk is not installed: recording without Foxglove images "
-                  "(pip install 'tetra-teleop[foxglove]' to add them)", file=sys.stderr)
+            print(
+                "tetra record: foxglove-sdk is not installed: recording without Foxglove images "
+                "(pip install 'tetra-teleop[foxglove]' to add them)",
+                file=sys.stderr,
+            )
             well_known = False
-        recorder = Recorder(args.output, args.robot, overwrite=args.overwrite, chunk_size=args.chunk_size * 1024,
-                            flush_interval=args.flush_interval, fsync=not args.no_fsync,
-                            queue_bytes=int(args.queue_mb * 2**20), compression=args.compression,
-                            metadata={"command": "tetra record " + " ".join(argv)},
-                            well_known=well_known)
+        recorder = Recorder(
+            args.output,
+            args.robot,
+            overwrite=args.overwrite,
+            chunk_size=args.chunk_size * 1024,
+            flush_interval=args.flush_interval,
+            fsync=not args.no_fsync,
+            queue_bytes=int(args.queue_mb * 2**20),
+            compression=args.compression,
+            metadata={"command": "tetra record " + " ".join(argv)},
+            well_known=well_known,
+        )
         recorder.open()  # file errors before touching the network
     except (ValueError, RecordingError) as exc:
         print(f"tetra record: {exc}", file=sys.stderr)
@@ -216,8 +259,9 @@ def main(argv: list[str]) -> int:
             print(f"tetra record: {exc}", file=sys.stderr)
             return 1
         try:
-            while not stop.wait(1.0 if args.duration is None else min(1.0, max(0.0, args.duration -
-                                                                                 (time.monotonic() - t0)))):
+            while not stop.wait(
+                1.0 if args.duration is None else min(1.0, max(0.0, args.duration - (time.monotonic() - t0)))
+            ):
                 if args.duration is not None and time.monotonic() - t0 >= args.duration:
                     break
                 st = recorder.status()
@@ -225,13 +269,20 @@ def main(argv: list[str]) -> int:
                     print(f"tetra record: {st['error']}; stopping", file=sys.stderr)
                     break
                 if not args.quiet:
-                    print(f"\r{time.monotonic() - t0:7.1f} s  {st['written']} messages  "
-                          f"{st['bytes_in'] / 1e6:.1f} MB  dropped {st['dropped']}", end="",
-                          file=sys.stderr, flush=True)
+                    print(
+                        f"\r{time.monotonic() - t0:7.1f} s  {st['written']} messages  "
+                        f"{st['bytes_in'] / 1e6:.1f} MB  dropped {st['dropped']}",
+                        end="",
+                        file=sys.stderr,
+                        flush=True,
+                    )
         finally:
             status = recorder.close()
     if not args.quiet:
         print(file=sys.stderr)
-    print(f"tetra record: {status['written']} messages to {args.output} ({status['dropped']} dropped, "
-          f"{status['lost']} lost){'; ' + status['error'] if status['error'] else ''}", file=sys.stderr)
+    print(
+        f"tetra record: {status['written']} messages to {args.output} ({status['dropped']} dropped, "
+        f"{status['lost']} lost){'; ' + status['error'] if status['error'] else ''}",
+        file=sys.stderr,
+    )
     return 1 if status["error"] else 0

@@ -140,8 +140,12 @@ def _protocol_examples() -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
 
 
 def _titled(schema: dict[str, Any], title: str, description: str) -> bytes:
-    body = {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title,
-            "description": description, **schema}
+    body = {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": title,
+        "description": description,
+        **schema,
+    }
     return json.dumps(body, indent=1).encode()
 
 
@@ -155,43 +159,86 @@ def json_schemas() -> dict[str, bytes]:
     b64 = {"type": "string", "contentEncoding": "base64"}
     header_schema = {"type": ["object", "null"], "description": "common/mapcodec.py MapHeader; NaN as null"}
     return {
-        "tetra.Intent": _titled(_infer_schema(intents), "tetra.Intent",
-                                "Operator intent, console -> edge (common/protocol.py Intent; docs/protocol.md)"),
-        "tetra.RobotState": _titled(_infer_schema(states), "tetra.RobotState",
-                                    "Robot state, edge -> consoles (common/protocol.py RobotState)"),
+        "tetra.Intent": _titled(
+            _infer_schema(intents),
+            "tetra.Intent",
+            "Operator intent, console -> edge (common/protocol.py Intent; docs/protocol.md)",
+        ),
+        "tetra.RobotState": _titled(
+            _infer_schema(states), "tetra.RobotState", "Robot state, edge -> consoles (common/protocol.py RobotState)"
+        ),
         "tetra.MapHeader": _titled(
-            {"type": "object", "required": ["header", "header_error", "size"],
-             "properties": {"header": header_schema, "header_error": {"type": ["string", "null"]},
-                            "size": {"type": "integer"}}},
-            "tetra.MapHeader", "The codec header of a disparity map on <key> (size in bytes); error if unreadable"),
+            {
+                "type": "object",
+                "required": ["header", "header_error", "size"],
+                "properties": {
+                    "header": header_schema,
+                    "header_error": {"type": ["string", "null"]},
+                    "size": {"type": "integer"},
+                },
+            },
+            "tetra.MapHeader",
+            "The codec header of a disparity map on <key> (size in bytes); error if unreadable",
+        ),
         "tetra.ImageHeader": _titled(
-            {"type": "object", "required": ["header", "header_error", "size"],
-             "properties": {"header": {"type": ["object", "null"], "description": "common/imagemsg.py ImageHeader"},
-                            "header_error": {"type": ["string", "null"]}, "size": {"type": "integer"}}},
-            "tetra.ImageHeader", "The header of a camera image on <key> (size in bytes); error if unreadable"),
+            {
+                "type": "object",
+                "required": ["header", "header_error", "size"],
+                "properties": {
+                    "header": {"type": ["object", "null"], "description": "common/imagemsg.py ImageHeader"},
+                    "header_error": {"type": ["string", "null"]},
+                    "size": {"type": "integer"},
+                },
+            },
+            "tetra.ImageHeader",
+            "The header of a camera image on <key> (size in bytes); error if unreadable",
+        ),
         "tetra.SimPose": json.dumps(SIM_POSE_SCHEMA, indent=1).encode(),
-        "tetra.Message": _titled({"type": "object"}, "tetra.Message",
-                                 "A msgpack map on a robot key without a published schema, as JSON"),
+        "tetra.Message": _titled(
+            {"type": "object"}, "tetra.Message", "A msgpack map on a robot key without a published schema, as JSON"
+        ),
         "tetra.RawMessage": _titled(
-            {"type": "object", "required": ["reason", "size", "payload"],
-             "properties": {"reason": {"type": "string"}, "error": {"type": ["string", "null"]},
-                            "size": {"type": "integer"}, "payload": b64}},
-            "tetra.RawMessage", "A message kept byte for byte because it failed validation or JSON conversion"),
+            {
+                "type": "object",
+                "required": ["reason", "size", "payload"],
+                "properties": {
+                    "reason": {"type": "string"},
+                    "error": {"type": ["string", "null"]},
+                    "size": {"type": "integer"},
+                    "payload": b64,
+                },
+            },
+            "tetra.RawMessage",
+            "A message kept byte for byte because it failed validation or JSON conversion",
+        ),
         "tetra.Liveliness": _titled(
             {"type": "object", "required": ["alive"], "properties": {"alive": {"type": "boolean"}}},
-            "tetra.Liveliness", "A liveliness token appeared (true) or went away (false)"),
+            "tetra.Liveliness",
+            "A liveliness token appeared (true) or went away (false)",
+        ),
     }
 
 
-_SCHEMA_OF_KIND: Final = {KIND_INTENT: "tetra.Intent", KIND_STATE: "tetra.RobotState",
-                          KIND_MAP_HEADER: "tetra.MapHeader", KIND_IMAGE_HEADER: "tetra.ImageHeader",
-                          KIND_MSGPACK: "tetra.Message",
-                          KIND_RAW: "tetra.RawMessage", KIND_LIVELINESS: "tetra.Liveliness",
-                          KIND_SIM_POSE: "tetra.SimPose", **_WELL_KNOWN_KINDS}
+_SCHEMA_OF_KIND: Final = {
+    KIND_INTENT: "tetra.Intent",
+    KIND_STATE: "tetra.RobotState",
+    KIND_MAP_HEADER: "tetra.MapHeader",
+    KIND_IMAGE_HEADER: "tetra.ImageHeader",
+    KIND_MSGPACK: "tetra.Message",
+    KIND_RAW: "tetra.RawMessage",
+    KIND_LIVELINESS: "tetra.Liveliness",
+    KIND_SIM_POSE: "tetra.SimPose",
+    **_WELL_KNOWN_KINDS,
+}
 
 
-_TOPIC_SUFFIX: Final = {KIND_RAW: "#raw", KIND_MAP_HEADER: "#header", KIND_IMAGE_HEADER: "#header",
-                        KIND_DEPTH: "#depth", KIND_COMPRESSED: "#compressed"}
+_TOPIC_SUFFIX: Final = {
+    KIND_RAW: "#raw",
+    KIND_MAP_HEADER: "#header",
+    KIND_IMAGE_HEADER: "#header",
+    KIND_DEPTH: "#depth",
+    KIND_COMPRESSED: "#compressed",
+}
 
 
 def channel_of(kind: str, key: str) -> tuple[str, str, str | None]:
@@ -304,8 +351,10 @@ def convert(kind: str, payload: bytes, *, well_known: bool = False, log_time: in
             problem = None
         except ValueError as exc:
             image, problem = None, str(exc)
-        out = [(KIND_IMAGE, payload), (KIND_IMAGE_HEADER, _dumps({"header": image, "header_error": problem,
-                                                                  "size": len(payload)}))]
+        out = [
+            (KIND_IMAGE, payload),
+            (KIND_IMAGE_HEADER, _dumps({"header": image, "header_error": problem, "size": len(payload)})),
+        ]
         if well_known and image is not None:
             from recording.wellknown import compressed_image_message
 
@@ -317,8 +366,10 @@ def convert(kind: str, payload: bytes, *, well_known: bool = False, log_time: in
             error = None
         except (ValueError, struct.error) as exc:
             header, error = None, str(exc)
-        out = [(KIND_MAP, payload), (KIND_MAP_HEADER, _dumps({"header": header, "header_error": error,
-                                                              "size": len(payload)}))]
+        out = [
+            (KIND_MAP, payload),
+            (KIND_MAP_HEADER, _dumps({"header": header, "header_error": error, "size": len(payload)})),
+        ]
         if well_known and header is not None:
             from recording.wellknown import depth_image_message
 
@@ -338,8 +389,11 @@ _STATE_SHAPE: dict[str, type] = {}
 
 def _state_shape() -> dict[str, type]:
     if not _STATE_SHAPE:
-        example = protocol.state_to_dict(protocol.RobotState(robot_id="r", seq=0, time=0.0, pressures=(0.0,) * 12,
-                                                             intent=protocol.IntentEcho(0, 0, 0.0, "c")))
+        example = protocol.state_to_dict(
+            protocol.RobotState(
+                robot_id="r", seq=0, time=0.0, pressures=(0.0,) * 12, intent=protocol.IntentEcho(0, 0, 0.0, "c")
+            )
+        )
         _STATE_SHAPE.update({k: dict if isinstance(v, dict) else list if isinstance(v, list)
                              else object for k, v in example.items()})  # fmt: skip
     return _STATE_SHAPE

@@ -90,8 +90,10 @@ def describe_damage(exc: BaseException, offset: int, size: int) -> str:
     if offset == 0 and type(exc).__name__ == "InvalidMagic":
         return "not an MCAP file (it does not start with the MCAP magic bytes)"
     if isinstance(exc, struct.error | EOFError) or type(exc).__name__ in ("EndOfFile", "UnexpectedEOF"):
-        return (f"the file is cut off: its last {size - offset} bytes (from byte {offset} of {size}) are an "
-                "incomplete record, as when writing stopped mid-way; everything before them was read")
+        return (
+            f"the file is cut off: its last {size - offset} bytes (from byte {offset} of {size}) are an "
+            "incomplete record, as when writing stopped mid-way; everything before them was read"
+        )
     return f"damaged at byte {offset} of {size} ({detail}); everything before it was read"
 
 
@@ -185,9 +187,14 @@ def read_recording(
                         continue
                     summary.messages += 1
                     meta = channel.metadata
-                    yield RecordedMessage(key=meta.get("key", channel.topic), kind=meta.get("kind", KIND_RAW),
-                                          log_time=rec.log_time, sequence=seq, data=bytes(rec.data),
-                                          encoding=meta.get("zenoh_encoding", ""))
+                    yield RecordedMessage(
+                        key=meta.get("key", channel.topic),
+                        kind=meta.get("kind", KIND_RAW),
+                        log_time=rec.log_time,
+                        sequence=seq,
+                        data=bytes(rec.data),
+                        encoding=meta.get("zenoh_encoding", ""),
+                    )
                 elif isinstance(rec, Metadata):
                     summary.metadata[rec.name] = dict(rec.metadata)
                 elif isinstance(rec, Footer):

@@ -64,7 +64,7 @@ class ReplayStats:
 
 def _rename(key: str, old: str, new: str) -> str:
     prefix = keys.robot_prefix(old) + "/"
-    return keys.robot_prefix(new) + "/" + key[len(prefix):] if key.startswith(prefix) else key
+    return keys.robot_prefix(new) + "/" + key[len(prefix) :] if key.startswith(prefix) else key
 
 
 def _rename_payload(payload: bytes, new_id: str, field_name: str) -> bytes:
@@ -185,8 +185,9 @@ class Replayer:
         if self.check_live:
             for reply in self.session.liveliness().get(keys.robot_liveliness(target), timeout=0.5):
                 if getattr(reply, "ok", None) is not None:
-                    raise ReplayError(f"robot {target!r} is alive on this network; replay under another id "
-                                      "with --robot NEW_ID")
+                    raise ReplayError(
+                        f"robot {target!r} is alive on this network; replay under another id with --robot NEW_ID"
+                    )
         stats = ReplayStats()
         start_ns = zero + int(self.start * 1e9)
         end_ns = None if self.end is None else zero + int(self.end * 1e9)
@@ -195,8 +196,9 @@ class Replayer:
         t_rec0 = 0
         last_rec = 0
         try:
-            for message in read_recording(self.path, summary=stats.summary, start_ns=start_ns, end_ns=end_ns,
-                                          progress=self.progress):
+            for message in read_recording(
+                self.path, summary=stats.summary, start_ns=start_ns, end_ns=end_ns, progress=self.progress
+            ):
                 for name in ("tetra.info", "tetra.config"):
                     if name not in served and name in stats.summary.metadata:
                         served.add(name)
@@ -264,11 +266,15 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--start", type=float, default=0.0, metavar="S", help="start S seconds into the recording")
     parser.add_argument("--end", type=float, default=None, metavar="S", help="stop S seconds into the recording")
     parser.add_argument("--robot", default=None, metavar="ID", help="publish under this robot id instead")
-    parser.add_argument("--include-commands", action="store_true",
-                        help="also publish the recorded operator intents (cmd/): a live edge would act on them")
+    parser.add_argument(
+        "--include-commands",
+        action="store_true",
+        help="also publish the recorded operator intents (cmd/): a live edge would act on them",
+    )
     parser.add_argument("--loop", action="store_true", help="start again at the end, until interrupted")
-    parser.add_argument("--block", action="store_true",
-                        help="congestion control BLOCK: deliver every message even if the link is slow")
+    parser.add_argument(
+        "--block", action="store_true", help="congestion control BLOCK: deliver every message even if the link is slow"
+    )
     parser.add_argument("--force", action="store_true", help="replay even if the robot id is alive on the network")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     add_zenoh_arguments(parser)
@@ -290,11 +296,18 @@ def main(argv: list[str]) -> int:
         while True:
             progress = Progress(f"replay {args.recording.name}", enabled=not args.quiet)
             try:
-                replayer = Replayer(args.recording, session, speed=None if args.unpaced else args.speed,
-                                    start=args.start, end=args.end, robot_id=args.robot,
-                                    include_commands=args.include_commands, check_live=check_live,
-                                    block=True if args.block else None,
-                                    progress=progress)
+                replayer = Replayer(
+                    args.recording,
+                    session,
+                    speed=None if args.unpaced else args.speed,
+                    start=args.start,
+                    end=args.end,
+                    robot_id=args.robot,
+                    include_commands=args.include_commands,
+                    check_live=check_live,
+                    block=True if args.block else None,
+                    progress=progress,
+                )
                 stats = replayer.run(stop)
             except (ReplayError, RecordingError, ValueError) as exc:
                 progress.close()
@@ -302,13 +315,14 @@ def main(argv: list[str]) -> int:
                 return 2
             progress.close()
             s = stats.summary
-            print(f"tetra replay: {stats.published} messages in {stats.elapsed:.1f} s "
-                  f"(recorded span {stats.span:.1f} s, {stats.skipped} skipped, "
-                  f"largest lag {stats.max_lag * 1e3:.1f} ms)"
-                  + ("" if s.complete else f"; recording incomplete, read to byte {s.truncated_at} ({s.error})"),
-                  file=sys.stderr)
+            print(
+                f"tetra replay: {stats.published} messages in {stats.elapsed:.1f} s "
+                f"(recorded span {stats.span:.1f} s, {stats.skipped} skipped, "
+                f"largest lag {stats.max_lag * 1e3:.1f} ms)"
+                + ("" if s.complete else f"; recording incomplete, read to byte {s.truncated_at} ({s.error})"),
+                file=sys.stderr,
+            )
             if not args.loop or stop.is_set() or stats.published == 0:
                 break
             check_live = False  # the token seen now is our own
     return 0
-

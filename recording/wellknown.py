@@ -44,8 +44,15 @@ def raw_depth_image(header: MapHeader, depth_mm: NDArray[np.uint16], ns: int) ->
 
     h, w = depth_mm.shape
     data = np.ascontiguousarray(depth_mm, dtype="<u2").tobytes()
-    return RawImage(timestamp=Timestamp(ns // 1_000_000_000, ns % 1_000_000_000), frame_id=CAMERA_FRAME,
-                    width=w, height=h, encoding="16UC1", step=2 * w, data=data)
+    return RawImage(
+        timestamp=Timestamp(ns // 1_000_000_000, ns % 1_000_000_000),
+        frame_id=CAMERA_FRAME,
+        width=w,
+        height=h,
+        encoding="16UC1",
+        step=2 * w,
+        data=data,
+    )
 
 
 def depth_image_message(payload: bytes, log_time: int) -> bytes | None:
@@ -69,8 +76,9 @@ def compressed_image(data: bytes, fmt: str, ns: int) -> Any:
     frame, stamped ``ns`` (ns since the epoch)."""
     from foxglove.messages import CompressedImage, Timestamp
 
-    return CompressedImage(timestamp=Timestamp(ns // 1_000_000_000, ns % 1_000_000_000), frame_id=CAMERA_FRAME,
-                           data=data, format=fmt)
+    return CompressedImage(
+        timestamp=Timestamp(ns // 1_000_000_000, ns % 1_000_000_000), frame_id=CAMERA_FRAME, data=data, format=fmt
+    )
 
 
 def compressed_image_message(payload: bytes, log_time: int) -> bytes | None:

@@ -92,7 +92,6 @@ _QUERIES: Final = (("tetra.info", keys.info_query), ("tetra.config", keys.config
 """The robot's queryables whose replies a recording keeps: metadata record name, key of a robot id."""
 
 
-
 class _Clock:
     """ns since the Unix epoch: the wall clock read once, then advanced by the monotonic clock."""
 
@@ -226,14 +225,17 @@ class Recorder:
         try:
             from mcap.writer import CompressionType, Writer
         except ImportError as exc:
-            raise RecordingError(f"recording needs the 'mcap' package (pip install 'tetra-teleop[record]'): {exc}") \
-                from None
+            raise RecordingError(
+                f"recording needs the 'mcap' package (pip install 'tetra-teleop[record]'): {exc}"
+            ) from None
         if self.well_known:
             try:
                 import foxglove.messages  # noqa: F401
             except ImportError as exc:
-                raise RecordingError("Foxglove images in the recording need foxglove-sdk (pip install "
-                                     f"'tetra-teleop[foxglove]'), or leave them out: {exc}") from None
+                raise RecordingError(
+                    "Foxglove images in the recording need foxglove-sdk (pip install "
+                    f"'tetra-teleop[foxglove]'), or leave them out: {exc}"
+                ) from None
         if self.path is not None:
             try:
                 self._stream = open(self.path, "wb" if self._overwrite else "xb")  # noqa: SIM115 (kept open)
@@ -247,8 +249,9 @@ class Recorder:
             self._stream = io.BufferedWriter(self._output)
         else:
             self._stream = self._output  # type: ignore[assignment]
-        compression = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-                       "none": CompressionType.NONE}[self._compression]
+        compression = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[
+            self._compression
+        ]
         try:
             # Chunks are closed here (see _write), not by the library, so that the records of one sample
             # (a map and its header) always share a chunk and a time limit applies too.
@@ -262,12 +265,17 @@ class Recorder:
                     encoding, data = schema_record(name)
                     self._schema_ids[name] = self._writer.register_schema(name=name, encoding=encoding, data=data)
             self._started_ns = self._clock()
-            meta = {"format_version": str(FORMAT_VERSION), "robot_id": self.robot_id,
-                    "started_ns": str(self._started_ns),
-                    "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(self._started_ns / 1e9)),
-                    "clock": "log_time: ns since the Unix epoch, wall clock at start advanced by the monotonic clock",
-                    "host": os.uname().nodename, "protocol_schema": str(protocol.SCHEMA_VERSION),
-                    "chunk_size": str(self._chunk_size), "flush_interval": str(self._flush_interval)}
+            meta = {
+                "format_version": str(FORMAT_VERSION),
+                "robot_id": self.robot_id,
+                "started_ns": str(self._started_ns),
+                "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(self._started_ns / 1e9)),
+                "clock": "log_time: ns since the Unix epoch, wall clock at start advanced by the monotonic clock",
+                "host": os.uname().nodename,
+                "protocol_schema": str(protocol.SCHEMA_VERSION),
+                "chunk_size": str(self._chunk_size),
+                "flush_interval": str(self._flush_interval),
+            }
             meta.update({str(k): str(v) for k, v in self._metadata.items()})
             self._writer.add_metadata("tetra.recording", meta)
             self._writer.flush()
@@ -296,8 +304,9 @@ class Recorder:
         prefix = keys.robot_prefix(self.robot_id)
         try:
             self._subscribers.append(session.declare_subscriber(f"{prefix}/**", self._on_sample))
-            self._subscribers.append(session.liveliness().declare_subscriber(
-                f"{prefix}/alive/**", self._on_liveliness, history=True))
+            self._subscribers.append(
+                session.liveliness().declare_subscriber(f"{prefix}/alive/**", self._on_liveliness, history=True)
+            )
         except Exception as exc:  # a closed session or a refused key: report, keep the file valid
             self.close()
             raise RecordingError(f"cannot subscribe to {prefix}/**: {exc}") from exc
@@ -321,8 +330,7 @@ class Recorder:
         if self._thread is not None:
             self._thread.join(timeout)
             if self._thread.is_alive():
-                log.error("recorder writer did not finish within %.1f s; the file keeps its complete chunks",
-                          timeout)
+                log.error("recorder writer did not finish within %.1f s; the file keeps its complete chunks", timeout)
         return self.status()
 
     @property
@@ -371,8 +379,9 @@ class Recorder:
 
     # -- producer side (Zenoh threads) ---------------------------------------------------------------
 
-    def offer(self, key: str, payload: bytes, kind: str | None = None, encoding: str = "",
-              log_time: int | None = None) -> bool:
+    def offer(
+        self, key: str, payload: bytes, kind: str | None = None, encoding: str = "", log_time: int | None = None
+    ) -> bool:
         """Queue one message (never blocks, never raises); False if it was dropped (queue full or stopped).
 
         ``log_time`` (ns) overrides the recorder's clock, for importing messages with known times; the
@@ -387,8 +396,7 @@ class Recorder:
             if not self._accepting:
                 self.counters.dropped += 1
                 return False
-            if (len(self._queue) >= self._queue_items_max
-                    or self._queued_bytes + len(payload) > self._queue_bytes_max):
+            if len(self._queue) >= self._queue_items_max or self._queued_bytes + len(payload) > self._queue_bytes_max:
                 self.counters.dropped += 1
                 return False
             # The stamp is taken under the lock so queue order and log-time order are the same.
@@ -518,8 +526,11 @@ class Recorder:
             schema = 0 if schema_name is None else self._schema_ids[schema_name]
             # The Zenoh encoding of the key's first sample, so a replay publishes with the same one.
             ident = self._writer.register_channel(
-                topic=topic, message_encoding=message_encoding, schema_id=schema,
-                metadata={"key": key, "kind": kind, "zenoh_encoding": encoding})
+                topic=topic,
+                message_encoding=message_encoding,
+                schema_id=schema,
+                metadata={"key": key, "kind": kind, "zenoh_encoding": encoding},
+            )
             self._channels[(kind, key)] = ident
         return int(ident)
 
@@ -529,13 +540,21 @@ class Recorder:
             self.counters.lost += 1
             return
         alive = kind == KIND_LIVELINESS
-        records = ([(kind, _dumps({"alive": payload == b"\x01"}))] if alive
-                   else convert(kind, payload, well_known=self.well_known, log_time=log_time))
+        records = (
+            [(kind, _dumps({"alive": payload == b"\x01"}))]
+            if alive
+            else convert(kind, payload, well_known=self.well_known, log_time=log_time)
+        )
         try:
             for written_kind, data in records:
                 channel = self._channel(written_kind, key, encoding)
-                self._writer.add_message(channel_id=channel, log_time=log_time, publish_time=log_time, data=data,
-                                         sequence=self.counters.written & 0xFFFFFFFF)
+                self._writer.add_message(
+                    channel_id=channel,
+                    log_time=log_time,
+                    publish_time=log_time,
+                    data=data,
+                    sequence=self.counters.written & 0xFFFFFFFF,
+                )
                 self._bytes_written += len(data)
         except OSError as exc:
             self.counters.lost += 1
@@ -571,8 +590,9 @@ class Recorder:
     def _fail(self, exc: OSError) -> None:
         self._disk_full = exc.errno == errno.ENOSPC
         self._error = f"{'disk full' if self._disk_full else 'write error'}: {exc.strerror or exc}"
-        log.error("recording to %s stopped: %s (the file keeps its complete chunks)", self.path or "stream",
-                  self._error)
+        log.error(
+            "recording to %s stopped: %s (the file keeps its complete chunks)", self.path or "stream", self._error
+        )
         with self._lock:
             # Nothing more can be written; keep accepting calls (cheaply) but count what is lost.
             self.counters.lost += len(self._queue)
@@ -588,10 +608,16 @@ class Recorder:
         self._write_pending_replies()  # handed over just before close(): still part of the run
         if self._error is None:
             try:
-                self._writer.add_metadata("tetra.recording.end", {
-                    "stopped_ns": str(self._clock()), "received": str(self.counters.received),
-                    "written": str(self.counters.written), "dropped": str(self.counters.dropped),
-                    "callback_errors": str(self._callback_errors)})
+                self._writer.add_metadata(
+                    "tetra.recording.end",
+                    {
+                        "stopped_ns": str(self._clock()),
+                        "received": str(self.counters.received),
+                        "written": str(self.counters.written),
+                        "dropped": str(self.counters.dropped),
+                        "callback_errors": str(self._callback_errors),
+                    },
+                )
                 self._writer.finish()
                 self._stream.flush()  # type: ignore[union-attr]
                 if self._fsync and self._owns_stream:
@@ -599,8 +625,13 @@ class Recorder:
             except OSError as exc:
                 self._fail(exc)
         self._close_stream()
-        log.info("recording closed: %d messages written, %d dropped, %d lost%s", self.counters.written,
-                 self.counters.dropped, self.counters.lost, f" ({self._error})" if self._error else "")
+        log.info(
+            "recording closed: %d messages written, %d dropped, %d lost%s",
+            self.counters.written,
+            self.counters.dropped,
+            self.counters.lost,
+            f" ({self._error})" if self._error else "",
+        )
 
     def _close_stream(self) -> None:
         if self._owns_stream and self._stream is not None:
@@ -616,10 +647,20 @@ class Recorder:
         """Scalars for logs, the edge's state and tests: counts, queue fill, bytes and the error if any."""
         c = self.counters
         return {
-            "path": self.path, "recording": self._accepting, "received": c.received, "written": c.written,
-            "dropped": c.dropped, "lost": c.lost, "raw": c.raw, "flushes": c.flushes,
-            "queue": len(self._queue), "queue_bytes": self._queued_bytes, "bytes_in": self._bytes_written,
-            "callback_errors": self._callback_errors, "disk_full": self._disk_full, "error": self._error,
+            "path": self.path,
+            "recording": self._accepting,
+            "received": c.received,
+            "written": c.written,
+            "dropped": c.dropped,
+            "lost": c.lost,
+            "raw": c.raw,
+            "flushes": c.flushes,
+            "queue": len(self._queue),
+            "queue_bytes": self._queued_bytes,
+            "bytes_in": self._bytes_written,
+            "callback_errors": self._callback_errors,
+            "disk_full": self._disk_full,
+            "error": self._error,
             "replies": sorted(self._queries_answered),
         }
 

@@ -120,8 +120,9 @@ def _check(where: str, name: object) -> None:
         raise PolicyError(f"{where}: {exc}") from None
 
 
-def _rule(rule_id: str, flows: list[str], messages: list[str], key_exprs: list[str],
-          permission: str = "allow") -> dict[str, Any]:
+def _rule(
+    rule_id: str, flows: list[str], messages: list[str], key_exprs: list[str], permission: str = "allow"
+) -> dict[str, Any]:
     return {"id": rule_id, "permission": permission, "flows": flows, "messages": messages, "key_exprs": key_exprs}
 
 
@@ -130,15 +131,26 @@ WATCH_DECLARE = ["declare_subscriber", "declare_liveliness_subscriber", "livelin
 
 def _watch_rules(prefix: str, robots: tuple[str, ...]) -> list[dict[str, Any]]:
     """A console's right to watch ``robots`` (and to discover robots)."""
-    watched = [f"{keys.robot_prefix(r)}/{tail}" for r in robots
-               for tail in ("state", "disparity", "sim/**", "q/**", "alive/robot")]
+    watched = [
+        f"{keys.robot_prefix(r)}/{tail}"
+        for r in robots
+        for tail in ("state", "disparity", "sim/**", "q/**", "alive/robot")
+    ]
     return [
-        _rule(f"{prefix}-watch", ["ingress"], WATCH_DECLARE,
-              [*watched, keys.all_robots_liveliness(), keys.all_info_queries()]),
+        _rule(
+            f"{prefix}-watch",
+            ["ingress"],
+            WATCH_DECLARE,
+            [*watched, keys.all_robots_liveliness(), keys.all_info_queries()],
+        ),
         _rule(f"{prefix}-deliver", ["egress"], ["put", "delete", "reply", "liveliness_token"], watched),
         # the robot's subscriptions to cmd/**, so that the console's publishers know someone listens
-        _rule(f"{prefix}-see-subscribers", ["egress"], ["declare_subscriber", "declare_queryable"],
-              [f"{keys.robot_prefix(r)}/{tail}" for r in robots for tail in ("cmd/**", "q/**")]),
+        _rule(
+            f"{prefix}-see-subscribers",
+            ["egress"],
+            ["declare_subscriber", "declare_queryable"],
+            [f"{keys.robot_prefix(r)}/{tail}" for r in robots for tail in ("cmd/**", "q/**")],
+        ),
     ]
 
 
@@ -160,10 +172,18 @@ def access_control(policy: AccessPolicy) -> dict[str, Any]:
             _rule(f"{identity}-serve", ["ingress"], ["declare_queryable", "reply"], [f"{p}/q/**"]),
             _rule(f"{identity}-token", ["ingress"], ["liveliness_token"], [keys.robot_liveliness(robot_id)]),
             _rule(f"{identity}-listen", ["ingress"], ["declare_subscriber"], [f"{p}/cmd/**"]),
-            _rule(f"{identity}-watch-consoles", ["ingress"], ["declare_liveliness_subscriber", "liveliness_query"],
-                  [keys.console_liveliness_all(robot_id)]),
-            _rule(f"{identity}-receive", ["egress"], ["put", "query", "liveliness_token"],
-                  [f"{p}/cmd/**", f"{p}/q/**", keys.all_info_queries(), keys.console_liveliness_all(robot_id)]),
+            _rule(
+                f"{identity}-watch-consoles",
+                ["ingress"],
+                ["declare_liveliness_subscriber", "liveliness_query"],
+                [keys.console_liveliness_all(robot_id)],
+            ),
+            _rule(
+                f"{identity}-receive",
+                ["egress"],
+                ["put", "query", "liveliness_token"],
+                [f"{p}/cmd/**", f"{p}/q/**", keys.all_info_queries(), keys.console_liveliness_all(robot_id)],
+            ),
             # A publisher sends only while it knows a matching subscriber (write-side filtering): the
             # robot must see who subscribes to its keys, or it would never send its state.
             _rule(f"{identity}-see-subscribers", ["egress"], ["declare_subscriber"], [f"{p}/**"]),
@@ -188,8 +208,7 @@ def access_control(policy: AccessPolicy) -> dict[str, Any]:
             if group:
                 subject(identity, [r["id"] for r in group])
 
-    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
-            "policies": policies}
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
 
 
 def _config_get(config: Any, path: str) -> Any:

@@ -234,9 +234,14 @@ class EdgeConfig(Section, frozen=True):
         """The [edge] settings and driver names as plain scalars (the config queryable's ``edge`` map)."""
         e = self.edge
         return {
-            "control_rate": e.control_rate, "state_rate": e.state_rate, "watchdog": e.watchdog,
-            "lease_timeout": e.lease_timeout, "max_intent_delay": e.max_intent_delay, "slew_rate": e.slew_rate,
-            "estop_slew_rate": e.estop_slew_rate, "stop_timeout": e.stop_timeout,
+            "control_rate": e.control_rate,
+            "state_rate": e.state_rate,
+            "watchdog": e.watchdog,
+            "lease_timeout": e.lease_timeout,
+            "max_intent_delay": e.max_intent_delay,
+            "slew_rate": e.slew_rate,
+            "estop_slew_rate": e.estop_slew_rate,
+            "stop_timeout": e.stop_timeout,
             "regulator": self.regulator_driver,
             "camera": self.camera_driver,
             "imu": self.imu_driver,
@@ -249,4 +254,3 @@ def _robot_hook(kind: type, value: object) -> object:
     if isinstance(value, kind):
         return value
     raise NotImplementedError
-

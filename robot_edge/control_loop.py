@@ -296,8 +296,9 @@ class ControlLoop:
         self.gone: dict[str, float] = {}
         """Consoles whose liveliness token went away (and has not come back): edge receive time of the loss."""
         self.errors = _Errors()
-        self.pacer = Pacer(self.settings.period, spin_margin=self.settings.spin_margin,
-                           window=self.settings.stats_window, clock=clock)
+        self.pacer = Pacer(
+            self.settings.period, spin_margin=self.settings.spin_margin, window=self.settings.stats_window, clock=clock
+        )
         self.dead_zone = robot.joystick.dead_zone
         self.commanded = self.rest.copy()
         self.active: Intent | None = None
@@ -442,8 +443,11 @@ class ControlLoop:
                 assert self.active is not None
                 a = self.active
                 command = GaitCommand(
-                    sigma_x=a.sigma_x, sigma_y=a.sigma_y, cog_shift=a.cog_shift,  # type: ignore[arg-type]
-                    manoeuvre=a.manoeuvre, orientation=orientation,  # type: ignore[arg-type]
+                    sigma_x=a.sigma_x,
+                    sigma_y=a.sigma_y,
+                    cog_shift=a.cog_shift,  # type: ignore[arg-type]
+                    manoeuvre=a.manoeuvre,
+                    orientation=orientation,  # type: ignore[arg-type]
                 )
                 if self.assist is not None:  # the speed and ledge guards (robot_edge/assist.py)
                     command = self.assist.command(command, a, now, dt)
@@ -470,8 +474,14 @@ class ControlLoop:
             roles = output.roles if output is not None else ORIENTATIONS[self.gait_state.orientation].roles
             self.shapes.publish_pressures(now, filtered, roles, travel, self._imu_up(now))
         self.ticks += 1
-        report = TickReport(now=now, safety=self.safety_state, commanded=self.commanded,
-                            watchdog_tripped=self.watchdog_tripped, intent_age=age, output=output)
+        report = TickReport(
+            now=now,
+            safety=self.safety_state,
+            commanded=self.commanded,
+            watchdog_tripped=self.watchdog_tripped,
+            intent_age=age,
+            output=output,
+        )
         if self.publish_state is not None and (self.ticks - 1) % self._state_every == 0:
             self.publish_state(self.snapshot(now, age))
         if self.tick_hook is not None:
@@ -526,8 +536,9 @@ class ControlLoop:
         self.active_received = slot.received
         if reset_pressed and self.estop.latched:
             centred = abs(intent.sigma_x) <= self.dead_zone and abs(intent.sigma_y) <= self.dead_zone
-            refusal = self.estop.try_reset(holder=True, estop_pressed=intent.estop, stick_centred=centred,
-                                           driver_ok=self.driver_ok)
+            refusal = self.estop.try_reset(
+                holder=True, estop_pressed=intent.estop, stick_centred=centred, driver_ok=self.driver_ok
+            )
             self.notice = refusal or f"e-stop reset by console {cid}"
 
     def _follow_operator_orientation(self, cid: str, orientation: int) -> None:
@@ -640,4 +651,3 @@ class ControlLoop:
                     self.publish_state(self.snapshot(self.clock(), None))
                 except Exception:
                     log.exception("publishing the shutdown state failed")
-

@@ -47,8 +47,9 @@ class OrientationPose:
             rotation = self.orientation()
             if rotation is None:
                 return PoseStatus()
-            return PoseStatus(top_limb=detect_top_limb(rotation),
-                              suggested_orientation=suggest_orientation(rotation).index)
+            return PoseStatus(
+                top_limb=detect_top_limb(rotation), suggested_orientation=suggest_orientation(rotation).index
+            )
         except Exception:
             return PoseStatus()
 

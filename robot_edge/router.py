@@ -60,8 +60,11 @@ def run_router(config: Any, stop: threading.Event) -> None:
     with zenoh.open(config) as session:
         log.info("router %s up; listening on %s", session.zid(), _listen_endpoints(config))
         while not stop.wait(5.0):
-            log.debug("connected routers %d, peers %d", len(list(session.info.routers_zid())),
-                      len(list(session.info.peers_zid())))
+            log.debug(
+                "connected routers %d, peers %d",
+                len(list(session.info.routers_zid())),
+                len(list(session.info.peers_zid())),
+            )
     log.info("router closed")
 
 
@@ -76,19 +79,31 @@ def main(argv: list[str]) -> int:
     """Entry point of ``tetra router``."""
     parser = argparse.ArgumentParser(prog="tetra router", description=__doc__.splitlines()[0])
     parser.add_argument("--config", type=Path, help="Zenoh JSON5 configuration (see deploy/zenoh/)")
-    parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
-                        help="listen endpoint, e.g. tcp/0.0.0.0:7447 (repeatable; replaces the file's)")
-    parser.add_argument("--set", action="append", default=[], metavar="PATH=JSON5",
-                        help="override one configuration value (repeatable)")
-    parser.add_argument("--policy", type=Path, metavar="TOML",
-                        help="access policy (deploy/zenoh/access.example.toml): generates the access control")
+    parser.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="listen endpoint, e.g. tcp/0.0.0.0:7447 (repeatable; replaces the file's)",
+    )
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="PATH=JSON5", help="override one configuration value (repeatable)"
+    )
+    parser.add_argument(
+        "--policy",
+        type=Path,
+        metavar="TOML",
+        help="access policy (deploy/zenoh/access.example.toml): generates the access control",
+    )
     parser.add_argument("--print-acl", action="store_true", help="print the generated access control and exit")
-    parser.add_argument("--open", action="store_true",
-                        help="allow a router that authenticates nobody (an open lab network)")
+    parser.add_argument(
+        "--open", action="store_true", help="allow a router that authenticates nobody (an open lab network)"
+    )
     parser.add_argument("-v", "--verbose", action="store_true")
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
-                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s"
+    )
     try:
         policy = AccessPolicy.load(args.policy) if args.policy is not None else None
     except PolicyError as exc:
@@ -107,12 +122,17 @@ def main(argv: list[str]) -> int:
     open_door = exposure(config)
     if not is_authenticated(config):
         if open_door and not args.open:
-            parser.error(f"this router authenticates nobody and {'; '.join(open_door)}: anyone who reaches it may "
-                         "command every robot. Use router-secure.json5 or router-tls.json5 with --policy, or pass "
-                         "--open for an open lab network")
+            parser.error(
+                f"this router authenticates nobody and {'; '.join(open_door)}: anyone who reaches it may "
+                "command every robot. Use router-secure.json5 or router-tls.json5 with --policy, or pass "
+                "--open for an open lab network"
+            )
         if open_door:
-            log.warning("OPEN ROUTER (--open): no authentication, no access control, and %s: anyone who reaches "
-                        "it may drive the robots", "; ".join(open_door))
+            log.warning(
+                "OPEN ROUTER (--open): no authentication, no access control, and %s: anyone who reaches "
+                "it may drive the robots",
+                "; ".join(open_door),
+            )
         else:
             log.warning("router without authentication, reachable from this machine only")
     elif policy is None:

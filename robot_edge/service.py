@@ -131,8 +131,14 @@ class EdgeBuilder:
     :meth:`~robot_edge.regulators.base.RegulatorDriver.edge_parts` (the simulation's ground-truth publisher).
     """
 
-    def __init__(self, config: EdgeConfig, *, recorder: Recorder | None = None,
-                 driver: RegulatorDriver | None = None, overrides: Sequence[str] = ()) -> None:
+    def __init__(
+        self,
+        config: EdgeConfig,
+        *,
+        recorder: Recorder | None = None,
+        driver: RegulatorDriver | None = None,
+        overrides: Sequence[str] = (),
+    ) -> None:
         self.config = config
         self.overrides = tuple(overrides)
         """``--set path=json5`` items applied last to the Zenoh configuration."""
@@ -187,8 +193,14 @@ class EdgeBuilder:
 
     def transport(self, inbox: Inbox, *, info_reply: bytes, config_reply: bytes) -> EdgeTransport:
         """The Zenoh side of the edge (not yet open)."""
-        return EdgeTransport(self.config, inbox, info_reply=info_reply, config_reply=config_reply,
-                             recorder=self.recorder, zenoh_overrides=self.overrides)
+        return EdgeTransport(
+            self.config,
+            inbox,
+            info_reply=info_reply,
+            config_reply=config_reply,
+            recorder=self.recorder,
+            zenoh_overrides=self.overrides,
+        )
 
     def camera(self, shared: dict[str, Any]) -> Any:
         """The camera ``[camera]`` names (not connected); ImportError if this build has no camera support."""
@@ -208,8 +220,13 @@ class EdgeService:
     process, with their own :class:`EdgeBuilder` where they need to see inside."""
 
     def __init__(
-        self, config: EdgeConfig, *, driver: RegulatorDriver | None = None, stop_event: threading.Event | None = None,
-        recorder: Recorder | None = None, builder: EdgeBuilder | None = None,
+        self,
+        config: EdgeConfig,
+        *,
+        driver: RegulatorDriver | None = None,
+        stop_event: threading.Event | None = None,
+        recorder: Recorder | None = None,
+        builder: EdgeBuilder | None = None,
     ) -> None:
         self.config = config
         self.builder = builder if builder is not None else EdgeBuilder(config, recorder=recorder, driver=driver)
@@ -290,7 +307,10 @@ class EdgeService:
             self.started = True
             log.info(
                 "edge %s running: %s regulators, %.0f Hz control, watchdog %.3f s, camera %s",
-                cfg.robot_id, self.driver.name, cfg.edge.control_rate, cfg.edge.watchdog,
+                cfg.robot_id,
+                self.driver.name,
+                cfg.edge.control_rate,
+                cfg.edge.watchdog,
                 self.camera_status.get("status"),
             )
         except BaseException:
@@ -316,8 +336,12 @@ class EdgeService:
         self.imu_reader.start()
         self.loop.imu_reader = self.imu_reader
         self.loop.steering = self.builder.steering()
-        log.info("imu %s at %.0f Hz; closed-loop controllers: %s", self.imu.name, 1.0 / self.imu_reader.interval,
-                 ", ".join(self.config.steering.configured) or "none")
+        log.info(
+            "imu %s at %.0f Hz; closed-loop controllers: %s",
+            self.imu.name,
+            1.0 / self.imu_reader.interval,
+            ", ".join(self.config.steering.configured) or "none",
+        )
 
     def _stop_imu(self) -> None:
         reader, self.imu_reader = self.imu_reader, None
@@ -352,8 +376,9 @@ class EdgeService:
             self.camera.connect()
             assert self.transport is not None
             self.image_feed = self._open_image_feed()
-            self.vision = self.builder.vision(self.camera, self.transport.publish_disparity,
-                                              self.shared.get("config_dir"))
+            self.vision = self.builder.vision(
+                self.camera, self.transport.publish_disparity, self.shared.get("config_dir")
+            )
             self.vision.image_feed = self.image_feed
             self.vision.start()
             self.camera_status = {"driver": name, "status": "running"}
@@ -452,12 +477,19 @@ class EdgeService:
     def _info(self) -> bytes:
         cfg = self.config
         assert self.driver is not None
-        return encode_info(InfoReply(
-            robot_id=cfg.robot_id, software=software_version(), schema=SCHEMA_VERSION, regulator=self.driver.name,
-            camera=cfg.camera_driver,
-            control_rate=cfg.edge.control_rate, state_rate=cfg.edge.state_rate, watchdog=cfg.edge.watchdog,
-            sigma_max=cfg.robot.joystick.sigma_max,
-        ))
+        return encode_info(
+            InfoReply(
+                robot_id=cfg.robot_id,
+                software=software_version(),
+                schema=SCHEMA_VERSION,
+                regulator=self.driver.name,
+                camera=cfg.camera_driver,
+                control_rate=cfg.edge.control_rate,
+                state_rate=cfg.edge.state_rate,
+                watchdog=cfg.edge.watchdog,
+                sigma_max=cfg.robot.joystick.sigma_max,
+            )
+        )
 
     def _config_reply(self) -> bytes:
         cfg = self.config
@@ -581,8 +613,9 @@ def serve(args: argparse.Namespace, stop: threading.Event, builder: type[EdgeBui
     if args.record:  # docs/recording.md: fed in-process by the transport from the start; never stops the edge
         from recording import open_recording
 
-        recorder = open_recording(args.record, config.robot_id,
-                                  {"command": f"tetra edge --config {args.config} --record {args.record}"})
+        recorder = open_recording(
+            args.record, config.robot_id, {"command": f"tetra edge --config {args.config} --record {args.record}"}
+        )
     service = EdgeService(config, stop_event=stop, builder=builder(config, recorder=recorder, overrides=args.zenoh_set))
     status = 0
     try:

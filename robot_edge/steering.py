@@ -320,8 +320,15 @@ class Steering:
     def configured(self) -> tuple[str, ...]:
         return tuple(name for name, on in (("yaw_rate", self.yaw), ("roll", self.roll)) if on is not None)
 
-    def command(self, command: GaitCommand, sample: ImuSample | None, age: float | None, dt: float,
-                orientation: int, allowed: tuple[str, ...] | None = None) -> GaitCommand:
+    def command(
+        self,
+        command: GaitCommand,
+        sample: ImuSample | None,
+        age: float | None,
+        dt: float,
+        orientation: int,
+        allowed: tuple[str, ...] | None = None,
+    ) -> GaitCommand:
         """The command to send. ``allowed`` (the operator's intent ``controllers``; None: all) switches configured
         controllers off; one switched off starts afresh (no integral, no held heading) when switched on again."""
         stale = sample is None or age is None or age > self.config.max_age

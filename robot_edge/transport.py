@@ -96,9 +96,12 @@ def zenoh_config(config: EdgeConfig, overrides: Sequence[str] = ()) -> zenoh.Con
 
 
 ZENOH_FILE_KEYS = (
-    "transport/link/tls/root_ca_certificate", "transport/link/tls/connect_private_key",
-    "transport/link/tls/connect_certificate", "transport/link/tls/listen_private_key",
-    "transport/link/tls/listen_certificate", "transport/auth/usrpwd/dictionary_file",
+    "transport/link/tls/root_ca_certificate",
+    "transport/link/tls/connect_private_key",
+    "transport/link/tls/connect_certificate",
+    "transport/link/tls/listen_private_key",
+    "transport/link/tls/listen_certificate",
+    "transport/auth/usrpwd/dictionary_file",
 )
 """Zenoh settings that name a file (relative paths are resolved from the process's working directory)."""
 
@@ -159,9 +162,12 @@ def check_authentication(config: EdgeConfig, conf: zenoh.Config) -> str | None:
         raise ConfigError(
             f"zenoh: no authentication and {'; '.join(door)}: anyone on the network could command this robot. "
             "Use the secure set-up (deploy/install.sh: a router with credentials and access control), or set "
-            "edge.allow_open = true for an open LAN (docs/safety.md, section 13)")
-    return (f"OPEN LAN MODE (edge.allow_open): no authentication and {'; '.join(door)}: anyone on the network "
-            "may read the state and command this robot")
+            "edge.allow_open = true for an open LAN (docs/safety.md, section 13)"
+        )
+    return (
+        f"OPEN LAN MODE (edge.allow_open): no authentication and {'; '.join(door)}: anyone on the network "
+        "may read the state and command this robot"
+    )
 
 
 class EdgeTransport:
@@ -296,11 +302,16 @@ class EdgeTransport:
         s = self.session
         try:
             self._state_pub = s.declare_publisher(
-                keys.state(rid), encoding=MSGPACK, congestion_control=zenoh.CongestionControl.DROP,
-                priority=zenoh.Priority.INTERACTIVE_HIGH, express=True,
+                keys.state(rid),
+                encoding=MSGPACK,
+                congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.INTERACTIVE_HIGH,
+                express=True,
             )
             self._disparity_pub = s.declare_publisher(
-                keys.disparity(rid), encoding=MAP_CODEC, congestion_control=zenoh.CongestionControl.DROP,
+                keys.disparity(rid),
+                encoding=MAP_CODEC,
+                congestion_control=zenoh.CongestionControl.DROP,
                 priority=zenoh.Priority.DATA_LOW,
             )
             self._declared.append(s.declare_subscriber(keys.intent_all(rid), self._on_intent))
@@ -310,8 +321,9 @@ class EdgeTransport:
                 self._declared.append(s.declare_queryable(key, self._on_query))
             liveliness = s.liveliness()
             self._declared.append(
-                liveliness.declare_subscriber(keys.console_liveliness_all(rid), self._on_console_liveliness,
-                                              history=True)
+                liveliness.declare_subscriber(
+                    keys.console_liveliness_all(rid), self._on_console_liveliness, history=True
+                )
             )
             self._token = liveliness.declare_token(keys.robot_liveliness(rid))
             self._declared.append(self._token)
@@ -394,7 +406,9 @@ class EdgeTransport:
 
         self._declared.append(self.session.declare_subscriber(key, feedback))
         pub = self.session.declare_publisher(
-            keys.image(self.robot_id), encoding=IMAGE_MESSAGE, congestion_control=zenoh.CongestionControl.DROP,
+            keys.image(self.robot_id),
+            encoding=IMAGE_MESSAGE,
+            congestion_control=zenoh.CongestionControl.DROP,
             priority=zenoh.Priority.BACKGROUND,
         )
         self._declared.append(pub)
@@ -420,7 +434,9 @@ class EdgeTransport:
         if self._sim_pose_pub is not None:
             return
         pub = self.session.declare_publisher(
-            keys.sim_pose(self.robot_id), encoding=MSGPACK, congestion_control=zenoh.CongestionControl.DROP,
+            keys.sim_pose(self.robot_id),
+            encoding=MSGPACK,
+            congestion_control=zenoh.CongestionControl.DROP,
             priority=zenoh.Priority.DATA_LOW,
         )
         self._declared.append(pub)

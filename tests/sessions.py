@@ -23,22 +23,45 @@ def sim_pose_payload(t: float, x: float, y: float, yaw: float, top_limb: int) ->
     c, s = math.cos(yaw), math.sin(yaw)
     rotation = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
     heading = math.atan2(s, c)
-    return bytes(msgpack.packb({"schema": 1, "time": t, "position": [x, y, 0.1], "rotation": rotation,
-                                "quaternion": [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)], "heading": heading,
-                                "top_limb": top_limb}, use_bin_type=True))
+    return bytes(
+        msgpack.packb(
+            {
+                "schema": 1,
+                "time": t,
+                "position": [x, y, 0.1],
+                "rotation": rotation,
+                "quaternion": [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)],
+                "heading": heading,
+                "top_limb": top_limb,
+            },
+            use_bin_type=True,
+        )
+    )
 
 
 def map_payload(seq: int, t: float, rng: np.random.Generator) -> bytes:
     """A real codec message: a textured disparity map of 80x60 with some invalid pixels."""
     disparity = (rng.integers(16 * 4, 16 * 40, size=(60, 80))).astype(np.int16)
     disparity[rng.random((60, 80)) < 0.2] = -16
-    return mapcodec.encode_map(disparity, sequence=seq, capture_time=t, focal_px=200.0, baseline_m=0.06,
-                               min_disparity=0, num_disparities=64,
-                               nearest=mapcodec.Nearest(0.5 + 0.1 * math.sin(t), 40.0, 30.0))
+    return mapcodec.encode_map(
+        disparity,
+        sequence=seq,
+        capture_time=t,
+        focal_px=200.0,
+        baseline_m=0.06,
+        min_disparity=0,
+        num_disparities=64,
+        nearest=mapcodec.Nearest(0.5 + 0.1 * math.sin(t), 40.0, 30.0),
+    )
 
 
-def session_messages(robot: str = ROBOT, seconds: float = 2.0, *, seed: int = 7, topple_at: float | None = 1.2,
-                     ) -> list[tuple[float, str, bytes]]:
+def session_messages(
+    robot: str = ROBOT,
+    seconds: float = 2.0,
+    *,
+    seed: int = 7,
+    topple_at: float | None = 1.2,
+) -> list[tuple[float, str, bytes]]:
     """A protocol-valid drive: (time s, key, payload) sorted by time.
 
     Intents at 50 Hz (stick forward then turning), states at 100 Hz (gait radii following the stick,
@@ -51,8 +74,9 @@ def session_messages(robot: str = ROBOT, seconds: float = 2.0, *, seed: int = 7,
     for i in range(n_int):
         t = i / 50
         sx = 0.0 if t < seconds / 2 else 0.06
-        intent = protocol.Intent(seq=i, sent=1000.0 + t, console_id="op", epoch=3, sigma_x=sx, sigma_y=0.1,
-                                 estop=False, cog_shift="auto")
+        intent = protocol.Intent(
+            seq=i, sent=1000.0 + t, console_id="op", epoch=3, sigma_x=sx, sigma_y=0.1, estop=False, cog_shift="auto"
+        )
         out.append((t, keys.intent(robot, "op"), protocol.encode_intent(intent)))
     for i in range(int(seconds * 100)):
         t = i / 100 + 0.003

@@ -59,17 +59,26 @@ def loopback_peer_config(*, listen: int | str | None = None, connect: int | str 
     return conf
 
 
-def write_loopback_edge_config(path: Path, robot_id: str, port: int, *, edge: Mapping[str, float],
-                               regulator: Mapping[str, object]) -> Path:
+def write_loopback_edge_config(
+    path: Path, robot_id: str, port: int, *, edge: Mapping[str, float], regulator: Mapping[str, object]
+) -> Path:
     """Write an edge TOML to ``path``: ``[edge]`` and ``[regulator]`` from the mappings, Zenoh listening on
     127.0.0.1:``port`` with scouting off."""
 
     def value(v: object) -> str:
         return json.dumps(v)  # numbers and strings are written the same in TOML
 
-    lines = [f"robot_id = {value(robot_id)}", "[edge]", *(f"{k} = {value(v)}" for k, v in edge.items()),
-             "[zenoh]", f'listen = ["tcp/127.0.0.1:{port}"]', "multicast_scouting = false",
-             "gossip_scouting = false", "[regulator]", *(f"{k} = {value(v)}" for k, v in regulator.items())]
+    lines = [
+        f"robot_id = {value(robot_id)}",
+        "[edge]",
+        *(f"{k} = {value(v)}" for k, v in edge.items()),
+        "[zenoh]",
+        f'listen = ["tcp/127.0.0.1:{port}"]',
+        "multicast_scouting = false",
+        "gossip_scouting = false",
+        "[regulator]",
+        *(f"{k} = {value(v)}" for k, v in regulator.items()),
+    ]
     path.write_text("\n".join(lines) + "\n")
     return path
 
@@ -87,8 +96,9 @@ def wait_for(condition: Callable[[], object], timeout: float = 20.0, *, interval
     return bool(condition())
 
 
-def wait_until(condition: Callable[[], object], what: str = "condition", timeout: float = 20.0, *,
-               interval: float = 0.01) -> None:
+def wait_until(
+    condition: Callable[[], object], what: str = "condition", timeout: float = 20.0, *, interval: float = 0.01
+) -> None:
     """:func:`wait_for`, failing the test with ``what`` when the condition never came true."""
     if not wait_for(condition, timeout, interval=interval):
         raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
@@ -107,8 +117,13 @@ def fake_clock_loop(driver_class: Any, **edge: Any) -> tuple[Any, Any, Any, Any]
     from robot_edge.control_loop import ControlLoop, Inbox
     from robot_edge.safety import RejectCounters, SequenceGate
 
-    settings = {"control_rate": 1 / FAKE_CLOCK_PERIOD, "watchdog": 0.1, "lease_timeout": 0.5,
-                "max_intent_delay": 0.0, **edge}
+    settings = {
+        "control_rate": 1 / FAKE_CLOCK_PERIOD,
+        "watchdog": 0.1,
+        "lease_timeout": 0.5,
+        "max_intent_delay": 0.0,
+        **edge,
+    }
     config = EdgeConfig.from_mapping({"edge": settings, "regulator": {"driver": "lag"}})
     driver = driver_class({}, config.robot, {})
     driver.connect()

@@ -77,15 +77,17 @@ class Rig:
     def see(self, result: FloorResult | None, calibrated: bool = True, age: float = 0.0) -> None:
         self.hazards.publish(self.t - age, result, calibrated)
 
-    def drive(self, ticks: int, *, see: FloorResult | str | None = "keep", calibrated: bool = True,
-              **fields: Any) -> Any:
+    def drive(
+        self, ticks: int, *, see: FloorResult | str | None = "keep", calibrated: bool = True, **fields: Any
+    ) -> Any:
         report = None
         for _ in range(ticks):
             if see != "keep":
                 self.see(see, calibrated)  # type: ignore[arg-type]
             fields.setdefault("control", "take")
-            self.inbox.offer(encode_intent(Intent(seq=self.seq, sent=self.t, console_id="op1", epoch=1, **fields)),
-                             self.t)
+            self.inbox.offer(
+                encode_intent(Intent(seq=self.seq, sent=self.t, console_id="op1", epoch=1, **fields)), self.t
+            )
             self.seq += 1
             self.t += PERIOD
             report = self.loop.tick(self.t)
@@ -226,8 +228,15 @@ def test_an_obstacle_that_vanishes_far_away_is_forgotten() -> None:
     assert rig.drive(SETTLE, see=floor(), sigma_y=0.1).output.rho3 == pytest.approx(0.1 - DZ)
 
 
-@pytest.mark.parametrize(("case", "cause"), [("none", "no_vision"), ("stale", "stale_vision"),
-                                             ("uncalibrated", "uncalibrated"), ("no_floor", "no_floor_model")])
+@pytest.mark.parametrize(
+    ("case", "cause"),
+    [
+        ("none", "no_vision"),
+        ("stale", "stale_vision"),
+        ("uncalibrated", "uncalibrated"),
+        ("no_floor", "no_floor_model"),
+    ],
+)
 def test_blind_guards_limit_the_forward_part_and_say_why(case: str, cause: str) -> None:
     rig = Rig(blind_scale=0.25)
     if case == "stale":
@@ -238,8 +247,9 @@ def test_blind_guards_limit_the_forward_part_and_say_why(case: str, cause: str) 
     status = rig.state()
     assert (status.action, status.cause, status.scale) == ("limit", cause, 0.25)
     # backing and turning stay free while blind
-    assert rig.drive(SETTLE, see=see, calibrated=case != "uncalibrated", sigma_y=-0.1).output.rho3 == \
-        pytest.approx(0.1 - DZ)
+    assert rig.drive(SETTLE, see=see, calibrated=case != "uncalibrated", sigma_y=-0.1).output.rho3 == pytest.approx(
+        0.1 - DZ
+    )
 
 
 def test_blind_guards_stand_aside_by_configuration() -> None:
@@ -302,8 +312,9 @@ def test_without_assist_configured_the_state_has_no_assist_field() -> None:
 
 
 def test_assist_table_is_typed_with_ranges_and_unknown_keys_named() -> None:
-    config = EdgeConfig.from_mapping({"regulator": {"driver": "lag"}, "assist": {"enabled": True,
-                                                                                 "stop_distance_m": 0.5}})
+    config = EdgeConfig.from_mapping(
+        {"regulator": {"driver": "lag"}, "assist": {"enabled": True, "stop_distance_m": 0.5}}
+    )
     assert config.assist.enabled and config.assist.stop_distance_m == 0.5
     assert EdgeConfig.from_mapping({"regulator": {"driver": "lag"}}).assist.enabled is False
     with pytest.raises(ConfigError, match=r"assist\.stop_distanse_m.*did you mean 'stop_distance_m'"):
@@ -325,8 +336,9 @@ def test_intents_without_the_assist_fields_are_byte_for_byte_as_before() -> None
     assert decode_intent(encode_intent(intent)).assist is None
 
 
-@pytest.mark.parametrize(("field", "value"), [("assist", 1), ("assist", "on"), ("ledge_override", None),
-                                              ("ledge_override", 0)])
+@pytest.mark.parametrize(
+    ("field", "value"), [("assist", 1), ("assist", "on"), ("ledge_override", None), ("ledge_override", 0)]
+)
 def test_assist_fields_of_the_wrong_type_are_rejected(field: str, value: object) -> None:
     from common.protocol import ProtocolError, intent_to_dict
 

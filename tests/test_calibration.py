@@ -208,8 +208,10 @@ def test_every_truncation_and_corruption_names_the_file_and_the_key(tmp_path):
     bad = tmp_path / "bad.yaml"
     rng = np.random.default_rng(3)
     cases = [text[:n] for n in range(len(text))]
-    cases += [text[:k] + c + text[k + 1 :] for k, c in zip(rng.integers(0, len(text), 400),
-                                                            rng.choice(list("x0:-[]{}\n .9e!%\""), 400), strict=True)]
+    cases += [
+        text[:k] + c + text[k + 1 :]
+        for k, c in zip(rng.integers(0, len(text), 400), rng.choice(list('x0:-[]{}\n .9e!%"'), 400), strict=True)
+    ]
     cases.append(text.replace("   cols: 3", "   co!s: 3", 1))  # the file that made OpenCV abort
     refused = 0
     for case in cases:
@@ -220,8 +222,12 @@ def test_every_truncation_and_corruption_names_the_file_and_the_key(tmp_path):
             refused += 1
             message = str(exc)
             assert message.startswith(f"{bad}: "), message
-            assert "key '" in message or "line " in message or message.split(": ", 1)[1][:2] in (
-                "K1", "K2", "D1", "D2", "R:", "R1", "R2", "T:", "P1", "P2", "Q:", "im", "ba"), message
+            assert (
+                "key '" in message
+                or "line " in message
+                or message.split(": ", 1)[1][:2]
+                in ("K1", "K2", "D1", "D2", "R:", "R1", "R2", "T:", "P1", "P2", "Q:", "im", "ba")
+            ), message
     assert refused > len(text)  # each truncation but the whole-line ones loses a required key or value
     with pytest.raises(CalibrationError, match=r"bad.yaml: line 11, key 'K1': bad matrix line 'co!s: 3'"):
         bad.write_text(cases[-1])
@@ -234,13 +240,20 @@ def test_every_truncation_and_corruption_names_the_file_and_the_key(tmp_path):
         ("focal_px: 178.", "focal_px: 180.", "key 'focal_px' is 180.0, but P1/P2 give 178.0: inconsistent"),
         ("baseline_m: 0.06", "baseline_m: 0.07", "key 'baseline_m'"),
         ("data: [ 1.0, 0.0, 0.0, -159.5", "data: [ 1.0, 0.0, 0.0, -100.5", r"Q: Q\[0,3\]"),
-        ("R: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1.0",
-         "R: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 2.0", "R: not a rotation"),
+        (
+            "R: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1.0",
+            "R: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 2.0",
+            "R: not a rotation",
+        ),
         ("image_width: 320", "image_width: 100", "K1: principal point"),
         ("image_width: 320", 'image_width: "320"', "key 'image_width' must be an integer"),
         ("K1: !!opencv-matrix", "K1: 3", "key 'K1': unexpected indented line 'rows: 3' \\(no !!opencv-matrix"),
-        ("K1: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 178.0, 0.0, 159.5, 0.0, 178.0, 119.5, 0.0,"
-         " 0.0, 1.0 ]", "K1: 3", "key 'K1' must be an !!opencv-matrix, got 3"),
+        (
+            "K1: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n"
+            "   data: [ 178.0, 0.0, 159.5, 0.0, 178.0, 119.5, 0.0, 0.0, 1.0 ]",
+            "K1: 3",
+            "key 'K1' must be an !!opencv-matrix, got 3",
+        ),
         ("   rows: 3\n   cols: 3", "   rows: 2\n   cols: 3", "matrix has 9 values, rows x cols = 6"),
         ("source:", "source: x\nsource:", "key 'source': given twice"),
         ("%YAML:1.0", "%YAML:9.9", "unknown YAML directive"),

@@ -80,14 +80,19 @@ async def test_stick_keys_move_the_robots_commanded_rho(rig: tuple[int, EdgeServ
     app = live_app(port)
     async with app.run_test(size=(120, 40)) as pilot:
         await settle(pilot, lambda: holds(app), "control")
-        await hold(pilot, "up", lambda: (s := robot(app)) is not None and s.gait.mode == "forward"
-                   and s.gait.rho3 > 0.03, "the robot to crawl forward")
+        await hold(
+            pilot,
+            "up",
+            lambda: (s := robot(app)) is not None and s.gait.mode == "forward" and s.gait.rho3 > 0.03,
+            "the robot to crawl forward",
+        )
         assert app.last_status is not None and app.last_status.stick.sigma_y > 0
         assert "forward" in panel_text(app, "#stick")
         await press(pilot, "space")
         await settle(pilot, lambda: (s := robot(app)) is not None and s.gait.rho3 == 0.0, "the robot to stop")
-        await hold(pilot, "d", lambda: (s := robot(app)) is not None and s.gait.mode == "turn_right",
-                   "an in-place right turn")
+        await hold(
+            pilot, "d", lambda: (s := robot(app)) is not None and s.gait.mode == "turn_right", "an in-place right turn"
+        )
 
 
 async def test_estop_latches_until_reset(rig: tuple[int, EdgeService]) -> None:
@@ -120,8 +125,9 @@ async def test_remap_changes_the_roles_shown(rig: tuple[int, EdgeService]) -> No
         await press(pilot, "m")
         await settle(pilot, lambda: isinstance(app.screen, RemapScreen), "the remap screen")
         await press(pilot, "4", "2")
-        await settle(pilot, lambda: (s := robot(app)) is not None and s.gait.orientation == target.index,
-                     "the robot to remap")
+        await settle(
+            pilot, lambda: (s := robot(app)) is not None and s.gait.orientation == target.index, "the robot to remap"
+        )
         state = robot(app)
         assert state is not None and state.gait.roles == target.roles
         text = panel_text(app, "#pressures")
@@ -180,9 +186,17 @@ def synthetic_message(nearest: float = 0.36, seq: int = 7, calibrated: bool = Tr
     disparity[80:160, 120:200] = 50.0
     d16 = np.round(disparity * 16).astype(np.int16)
     d16[:24, :] = -16  # invalid
-    return encode_map(d16, sequence=seq, capture_time=1.0, focal_px=300.0, baseline_m=0.06, min_disparity=0,
-                      num_disparities=64, nearest=Nearest(nearest, 160.0, 120.0),
-                      flags=FLAG_CALIBRATED if calibrated else 0)
+    return encode_map(
+        d16,
+        sequence=seq,
+        capture_time=1.0,
+        focal_px=300.0,
+        baseline_m=0.06,
+        min_disparity=0,
+        num_disparities=64,
+        nearest=Nearest(nearest, 160.0, 120.0),
+        flags=FLAG_CALIBRATED if calibrated else 0,
+    )
 
 
 def scripted_state(*, estop: bool = False, orientation: int = 0, suggested: int | None = None) -> RobotState:
@@ -242,8 +256,11 @@ async def drawn(pilot) -> None:  # type: ignore[no-untyped-def]
     """Before a snapshot: the scripted map and state are on the screen (on a loaded machine the first map
     poll and the panels' re-layout can come after the first frame)."""
     app = pilot.app
-    await settle(pilot, lambda: app.last_status is not None and (app.maps_drawn > 0 or not app.link._map_seen),
-                 "the first map and state")
+    await settle(
+        pilot,
+        lambda: app.last_status is not None and (app.maps_drawn > 0 or not app.link._map_seen),
+        "the first map and state",
+    )
     await pilot.pause(0.2)
     await pilot.pause()
 
@@ -258,8 +275,9 @@ def test_snapshot_main_screen_100x30(snap_compare) -> None:  # type: ignore[no-u
 
 def test_snapshot_offline_estop_and_remap_suggestion(snap_compare) -> None:  # type: ignore[no-untyped-def]
     state = scripted_state(estop=True, orientation=orientation_for(4, 2).index, suggested=orientation_for(3, 1).index)
-    assert snap_compare(frozen_app(ScriptedLink(state, alive=False, with_map=False)), terminal_size=(120, 40),
-                        run_before=drawn)
+    assert snap_compare(
+        frozen_app(ScriptedLink(state, alive=False, with_map=False)), terminal_size=(120, 40), run_before=drawn
+    )
 
 
 def test_snapshot_help_screen(snap_compare) -> None:  # type: ignore[no-untyped-def]
@@ -274,6 +292,7 @@ def test_snapshot_help_screen(snap_compare) -> None:  # type: ignore[no-untyped-
 
 def test_snapshot_remap_screen(snap_compare) -> None:  # type: ignore[no-untyped-def]
     state = scripted_state(suggested=orientation_for(4, 2).index)
+
     async def open_remap(pilot) -> None:  # type: ignore[no-untyped-def]
         await drawn(pilot)
         await press(pilot, "m")
@@ -286,8 +305,21 @@ def test_snapshot_remap_screen(snap_compare) -> None:  # type: ignore[no-untyped
 def test_command_line_overrides_the_file(tmp_path) -> None:  # type: ignore[no-untyped-def]
     path = tmp_path / "console.toml"
     path.write_text('[console]\nrobot = "fromfile"\n[zenoh]\nconnect = ["tcp/10.0.0.1:7447"]\n')
-    args = build_parser().parse_args(["--config", str(path), "--robot", "bot7", "--connect", "tcp/127.0.0.1:1",
-                                      "--input", "replay", "--track", "t.csv", "--watch"])
+    args = build_parser().parse_args(
+        [
+            "--config",
+            str(path),
+            "--robot",
+            "bot7",
+            "--connect",
+            "tcp/127.0.0.1:1",
+            "--input",
+            "replay",
+            "--track",
+            "t.csv",
+            "--watch",
+        ]
+    )
     settings = settings_from_args(args)
     assert settings.console.robot == "bot7" and not settings.console.take_control
     assert settings.zenoh.connect == ("tcp/127.0.0.1:1",)
@@ -322,9 +354,11 @@ async def test_orientation_correction_manoeuvre_runs_and_space_stops_it(rig: tup
         await settle(pilot, lambda: holds(app), "control")
         await press(pilot, "o")
         await press(pilot, "r")  # correct right: the robot toppled to its left side (Fig. 8)
-        await settle(pilot, lambda: (s := robot(app)) is not None and s.gait.mode == "correct_right",
-                     "the correction manoeuvre")
+        await settle(
+            pilot, lambda: (s := robot(app)) is not None and s.gait.mode == "correct_right", "the correction manoeuvre"
+        )
         assert "manoeuvre correct_right" in panel_text(app, "#robot")
         await press(pilot, "space")
-        await settle(pilot, lambda: (s := robot(app)) is not None and s.gait.mode != "correct_right",
-                     "the manoeuvre to stop")
+        await settle(
+            pilot, lambda: (s := robot(app)) is not None and s.gait.mode != "correct_right", "the manoeuvre to stop"
+        )

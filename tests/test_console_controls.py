@@ -160,8 +160,12 @@ def test_the_closed_loop_switch_cycles_and_is_left_out_of_the_intent_until_used(
     for _ in range(4):
         label = c.cycle_closed_loop()
         seen.append((label, build(c).controllers, c.view().closed_loop))
-    assert seen == [("off", (), "off"), ("yaw_rate", ("yaw_rate",), "yaw_rate"), ("roll", ("roll",), "roll"),
-                    ("auto", None, "auto")]
+    assert seen == [
+        ("off", (), "off"),
+        ("yaw_rate", ("yaw_rate",), "yaw_rate"),
+        ("roll", ("roll",), "roll"),
+        ("auto", None, "auto"),
+    ]
     c.cycle_closed_loop()
     assert decode_intent(encode_intent(build(c))).controllers == ()  # what the edge reads: nothing runs
 
@@ -211,23 +215,29 @@ def test_config_defaults_and_a_full_file(tmp_path: Path) -> None:
     ("text", "message"),
     [
         ("[console]\nrate_hz = 0\n", "console.rate_hz"),
-        ("[console]\nrobot = \"a/b\"\n", "robot id"),
+        ('[console]\nrobot = "a/b"\n', "robot id"),
         ("[console]\nspeed = 1\n", "unknown key 'console.speed'"),
-        ("[zenoh]\nmode = \"router\"\n", "zenoh.mode"),
-        ("[zenoh]\nconnect = [\"localhost\"]\n", "zenoh.connect"),
-        ("[input]\nkind = \"mouse\"\n", "input.kind"),
-        ("[input.gamepad]\naxis_x = \"X\"\n", "ABS_"),
+        ('[zenoh]\nmode = "router"\n', "zenoh.mode"),
+        ('[zenoh]\nconnect = ["localhost"]\n', "zenoh.connect"),
+        ('[input]\nkind = "mouse"\n', "input.kind"),
+        ('[input.gamepad]\naxis_x = "X"\n', "ABS_"),
         ("[input.keyboard]\nramp_time = -1\n", "ramp_time"),
-        ("[input.daq]\nterminal = \"SINGLE\"\n", "terminal"),
+        ('[input.daq]\nterminal = "SINGLE"\n', "terminal"),
         ("[console\n", "not valid TOML"),
         # a typo in any table names the key, its table and the key meant (one reader for every TOML, issue 20)
         ("[console]\nrate = 50\n", r"unknown key 'console\.rate' in \[console\] \(did you mean 'rate_hz'\?\)"),
         ("[zenoh]\nconect = []\n", r"unknown key 'zenoh\.conect' in \[zenoh\] \(did you mean 'connect'\?\)"),
-        ("[input]\nknid = \"gamepad\"\n", r"unknown key 'input\.knid' in \[input\] \(did you mean 'kind'\?\)"),
-        ("[input.gamepad]\ndevcie = \"pad\"\n", r"unknown key 'input\.gamepad\.devcie' in \[input\.gamepad\] "
-                                              r"\(did you mean 'device'\?\)"),
-        ("[input.keyboard]\nramp = 1\n", r"unknown key 'input\.keyboard\.ramp' in \[input\.keyboard\] "
-                                         r"\(did you mean 'ramp_time'\?\)"),
+        ('[input]\nknid = "gamepad"\n', r"unknown key 'input\.knid' in \[input\] \(did you mean 'kind'\?\)"),
+        (
+            '[input.gamepad]\ndevcie = "pad"\n',
+            r"unknown key 'input\.gamepad\.devcie' in \[input\.gamepad\] "
+            r"\(did you mean 'device'\?\)",
+        ),
+        (
+            "[input.keyboard]\nramp = 1\n",
+            r"unknown key 'input\.keyboard\.ramp' in \[input\.keyboard\] "
+            r"\(did you mean 'ramp_time'\?\)",
+        ),
         ("[input.joystick]\nx = 1\n", r"unknown key 'input\.joystick' in \[input\]"),
     ],
 )

@@ -93,8 +93,9 @@ def test_keyboard_ignores_other_keys() -> None:
     value=st.floats(-1, 1), target=st.sampled_from([-1.0, 0.0, 1.0]), dt=st.floats(0, 2),
     ramp=st.floats(0.1, 10), back=st.floats(0.1, 10),
 )  # fmt: skip
-def test_advance_stays_in_range_and_never_overshoots(value: float, target: float, dt: float, ramp: float,
-                                                     back: float) -> None:
+def test_advance_stays_in_range_and_never_overshoots(
+    value: float, target: float, dt: float, ramp: float, back: float
+) -> None:
     out = advance(value, target, dt, ramp, back)
     assert -1.0 <= out <= 1.0
     lo, hi = sorted((value, target))  # the path from value to target is monotone
@@ -105,8 +106,12 @@ def test_advance_stays_in_range_and_never_overshoots(value: float, target: float
 
 
 @settings(max_examples=100, deadline=None)
-@given(st.lists(st.tuples(st.sampled_from(["up", "down", "left", "right", "w", "a", "s", "d"]),
-                          st.floats(0.0, 0.3)), max_size=40))
+@given(
+    st.lists(
+        st.tuples(st.sampled_from(["up", "down", "left", "right", "w", "a", "s", "d"]), st.floats(0.0, 0.3)),
+        max_size=40,
+    )
+)
 def test_keyboard_never_leaves_the_stick_range(presses: list[tuple[str, float]]) -> None:
     stick = kb()
     t = 0.0

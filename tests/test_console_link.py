@@ -28,8 +28,6 @@ from tests.support import free_port, loopback_peer_config, wait_until
 ROBOT = "tconsole"
 
 
-
-
 def edge_config(port: int, robot_id: str = ROBOT) -> EdgeConfig:
     return EdgeConfig.from_mapping({
         "robot_id": robot_id,
@@ -110,14 +108,17 @@ def test_zenoh_config_carries_endpoints_lease_and_no_scouting() -> None:
 
 
 @pytest.mark.slow
-def test_link_takes_control_drives_and_keeps_a_heartbeat(edge: EdgeService,
-                                                         make_link: Callable[..., ZenohLink]) -> None:
+def test_link_takes_control_drives_and_keeps_a_heartbeat(
+    edge: EdgeService, make_link: Callable[..., ZenohLink]
+) -> None:
     stick = ScriptedStick()
     link = make_link(stick)
     wait_until(lambda: holds(link), what="the lease")
     stick.value = StickSample(0.0, 0.1)
-    wait_until(lambda: (s := state_of(link)) is not None and s.gait.mode == "forward" and s.gait.rho3 > 0.05,
-               what="forward crawl")
+    wait_until(
+        lambda: (s := state_of(link)) is not None and s.gait.mode == "forward" and s.gait.rho3 > 0.05,
+        what="forward crawl",
+    )
     # the stick stays still for several watchdog times: the heartbeat keeps the robot driving
     seq_before = link.status().intents_sent
     time.sleep(4 * edge.config.edge.watchdog)
@@ -138,8 +139,9 @@ def test_releasing_the_deadman_stops_the_robot(edge: EdgeService, make_link: Cal
     link = make_link(stick)
     wait_until(lambda: (s := state_of(link)) is not None and s.gait.rho3 > 0.05, what="driving")
     stick.value = StickSample(0.0, 0.1, enabled=False)  # stick still pushed, enable let go
-    wait_until(lambda: (s := state_of(link)) is not None and s.gait.rho3 == 0.0 and s.gait.rho4 == 0.0,
-               what="the gait to stop")
+    wait_until(
+        lambda: (s := state_of(link)) is not None and s.gait.rho3 == 0.0 and s.gait.rho4 == 0.0, what="the gait to stop"
+    )
     st = link.status()
     assert st.state is not None and not st.state.safety.watchdog_tripped  # a commanded stop, not a lost link
     assert st.stick.active == (0.0, 0.0)
@@ -162,8 +164,9 @@ def test_estop_latches_on_the_robot_until_reset(edge: EdgeService, make_link: Ca
 
 
 @pytest.mark.slow
-def test_offline_at_start_then_online_then_edge_restart_reconnects(port: int,
-                                                                    make_link: Callable[..., ZenohLink]) -> None:
+def test_offline_at_start_then_online_then_edge_restart_reconnects(
+    port: int, make_link: Callable[..., ZenohLink]
+) -> None:
     link = make_link(ScriptedStick())
     wait_until(lambda: link.status().session == "open", what="the session")
     time.sleep(0.3)
@@ -198,8 +201,16 @@ def test_offline_at_start_then_online_then_edge_restart_reconnects(port: int,
 def test_malformed_state_and_maps_are_dropped_and_counted(port: int, make_link: Callable[..., ZenohLink]) -> None:
     link = make_link(ScriptedStick())
     conf = loopback_peer_config(listen=port)
-    good = encode_map(np.full((24, 32), 16 * 20, np.int16), sequence=3, capture_time=0.0, focal_px=300.0,
-                      baseline_m=0.06, min_disparity=0, num_disparities=64, nearest=Nearest(0.9, 1.0, 1.0))
+    good = encode_map(
+        np.full((24, 32), 16 * 20, np.int16),
+        sequence=3,
+        capture_time=0.0,
+        focal_px=300.0,
+        baseline_m=0.06,
+        min_disparity=0,
+        num_disparities=64,
+        nearest=Nearest(0.9, 1.0, 1.0),
+    )
     with zenoh.open(conf) as session:
         block = zenoh.CongestionControl.BLOCK
         state_pub = session.declare_publisher(keys.state(ROBOT), congestion_control=block)
@@ -233,9 +244,17 @@ def test_malformed_state_and_maps_are_dropped_and_counted(port: int, make_link: 
 def test_newest_map_wins_without_backlog(port: int, make_link: Callable[..., ZenohLink]) -> None:
     link = make_link(ScriptedStick())
     conf = loopback_peer_config(listen=port)
+
     def message(seq: int) -> bytes:
-        return encode_map(np.full((12, 16), 16 * (10 + seq % 50), np.int16), sequence=seq, capture_time=0.0,
-                          focal_px=300.0, baseline_m=0.06, min_disparity=0, num_disparities=64)
+        return encode_map(
+            np.full((12, 16), 16 * (10 + seq % 50), np.int16),
+            sequence=seq,
+            capture_time=0.0,
+            focal_px=300.0,
+            baseline_m=0.06,
+            min_disparity=0,
+            num_disparities=64,
+        )
 
     with zenoh.open(conf) as session:
         # BLOCK: the test must know every map of the burst was delivered, so none can be dropped on the way

@@ -87,8 +87,9 @@ def test_fit_size_fits_keeps_aspect_and_even_height(h: int, w: int, cols: int, r
                      elements=st.one_of(st.floats(0.0625, 6.0, width=32), st.just(np.nan))),
     cols=st.integers(4, 70), rows=st.integers(2, 30), colormap=st.sampled_from(["grey", "turbo"]),
 )  # fmt: skip
-def test_half_block_cells_show_the_top_pixel_over_the_bottom_pixel(depth: np.ndarray, cols: int, rows: int,
-                                                                   colormap: str) -> None:
+def test_half_block_cells_show_the_top_pixel_over_the_bottom_pixel(
+    depth: np.ndarray, cols: int, rows: int, colormap: str
+) -> None:
     table = colour_table(colormap)
     strips = layout_strips(depth, cols, rows, 3.0, styles(table))
     assert len(strips) == rows and all(s.cell_length == cols for s in strips)
@@ -242,11 +243,21 @@ def test_the_map_headers_obstacles_become_marks_in_fractions_of_the_full_image()
     from common.mapcodec import FLAG_FLOOR, Obstacle, decode_map, encode_map
     from console.widgets.depth_view import obstacle_marks
 
-    box = Obstacle(distance_m=0.6, bearing_rad=math.radians(10), width_m=0.1, height_m=0.08, x0=80, y0=120, x1=160,
-                   y1=240)
-    message = encode_map(np.zeros((240, 320), np.int16), sequence=3, capture_time=1.0, focal_px=200.0,
-                         baseline_m=0.06, min_disparity=0, num_disparities=64, downsample=2, flags=FLAG_FLOOR,
-                         obstacles=[box])
+    box = Obstacle(
+        distance_m=0.6, bearing_rad=math.radians(10), width_m=0.1, height_m=0.08, x0=80, y0=120, x1=160, y1=240
+    )
+    message = encode_map(
+        np.zeros((240, 320), np.int16),
+        sequence=3,
+        capture_time=1.0,
+        focal_px=200.0,
+        baseline_m=0.06,
+        min_disparity=0,
+        num_disparities=64,
+        downsample=2,
+        flags=FLAG_FLOOR,
+        obstacles=[box],
+    )
     header, _ = decode_map(message)
     (mark,) = obstacle_marks(header)
     assert mark.distance_m == pytest.approx(0.6) and mark.bearing_rad == pytest.approx(math.radians(10))

@@ -62,9 +62,18 @@ async def test_a_state_that_arrives_after_the_first_layout_is_shown_whole(size: 
         await wait_for(pilot, app, "no state received yet", "safety unknown")
         # the e-stop latches, with a notice and an error: the robot panel grows from two lines to five
         link.state = latched(notice="reset refused: stick not centred", error="regulator 2 timed out")
-        text = await wait_for(pilot, app, "E-STOP LATCHED by op1", "watchdog TRIPPED", "control this console",
-                              "notice: reset refused: stick not centred", "error: regulator 2 timed out",
-                              "top limb L1", "ONLINE", "cmd round trip")
+        text = await wait_for(
+            pilot,
+            app,
+            "E-STOP LATCHED by op1",
+            "watchdog TRIPPED",
+            "control this console",
+            "notice: reset refused: stick not centred",
+            "error: regulator 2 timed out",
+            "top limb L1",
+            "ONLINE",
+            "cmd round trip",
+        )
         rows = text.split("\n")
         assert len(rows) == size[1]
         assert "q quit" in rows[-1]  # the footer is still on the last row: nothing pushed off the screen
@@ -83,7 +92,8 @@ async def test_a_fault_is_shown_in_words() -> None:
     async with app.run_test(size=(100, 30)) as pilot:
         state = scripted_state(estop=True)
         link.state = dataclasses.replace(
-            state, safety=dataclasses.replace(state.safety, state="fault", estop_source="edge", lease_holder=None))
+            state, safety=dataclasses.replace(state.safety, state="fault", estop_source="edge", lease_holder=None)
+        )
         await wait_for(pilot, app, "E-STOP LATCHED by edge", "safety  FAULT", "control free")
 
 

@@ -185,8 +185,11 @@ def test_a_gamepad_in_the_browser_drives_the_robot_only_with_its_deadman_held(we
                 page.wait_for_timeout(100)
             # the deadman held: the robot crawls forward
             page.evaluate("window.__pad.deadman = true")
-            wait_until(lambda: edge_state().gait.mode == "forward" and edge_state().gait.rho3 > 0.02,
-                       "the edge crawling forward from the browser's pad", timeout=60)
+            wait_until(
+                lambda: edge_state().gait.mode == "forward" and edge_state().gait.rho3 > 0.02,
+                "the edge crawling forward from the browser's pad",
+                timeout=60,
+            )
             screen.wait_for("→ forward", timeout=30)
             # the pad unplugged while pushed forward: the stick centres, the keyboard is back
             page.evaluate("window.__pad.connected = false")

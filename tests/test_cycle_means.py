@@ -20,8 +20,9 @@ PERIOD = 2.0
 DT = 0.1  # divides the period: every cycle has the same number of samples
 
 
-def _track(seconds: float, speed: float, yaw_rate: float, swing_phase: float, lateral_speed: float = 0.0,
-           heading0: float = 0.3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _track(
+    seconds: float, speed: float, yaw_rate: float, swing_phase: float, lateral_speed: float = 0.0, heading0: float = 0.3
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A robot moving at ``speed`` along (and ``lateral_speed`` across) its heading, turning at ``yaw_rate``, with
     a +-13 degree yaw swing and a +-46 mm sideways swing of period PERIOD (the crawl's figures)."""
     t = np.arange(1, round(seconds / DT) + 1) * DT

@@ -17,7 +17,10 @@ from tetra.demo import Summary
 def test_headless_demo_drives_the_simulated_robot() -> None:
     result = subprocess.run(
         [sys.executable, "-m", "tetra", "demo", "--headless", "--duration", "12"],
-        capture_output=True, text=True, timeout=240, env={**os.environ, "MUJOCO_GL": "egl"},
+        capture_output=True,
+        text=True,
+        timeout=240,
+        env={**os.environ, "MUJOCO_GL": "egl"},
     )
     assert result.returncode == 0, result.stdout + result.stderr
     out = result.stdout
@@ -54,8 +57,10 @@ def test_the_sway_within_a_gait_cycle_is_not_counted_as_distance_driven() -> Non
     # 1 m straight ahead in 20 s, poses at 20 Hz, with a +-5 cm sway back and forth at the gait period (2 s)
     # and a +-5 cm roll sideways at half of it (the rear limbs alternate): the raw path is over twice the net
     # distance, the driven one is not
-    poses = [(i / 20, i / 400 + 0.05 * math.sin(2 * math.pi * i / 40), 0.05 * math.sin(2 * math.pi * i / 20), 0.0, 1)
-             for i in range(401)]
+    poses = [
+        (i / 20, i / 400 + 0.05 * math.sin(2 * math.pi * i / 40), 0.05 * math.sin(2 * math.pi * i / 20), 0.0, 1)
+        for i in range(401)
+    ]
     summary = Summary(poses=poses)
     raw = sum(math.dist(a[1:3], b[1:3]) for a, b in itertools.pairwise(poses))
     path, net = summary.distance()
@@ -65,8 +70,9 @@ def test_the_sway_within_a_gait_cycle_is_not_counted_as_distance_driven() -> Non
 
 
 def test_demo_help_is_plain_text() -> None:
-    result = subprocess.run([sys.executable, "-m", "tetra", "demo", "--help"], capture_output=True, text=True,
-                            timeout=60)
+    result = subprocess.run(
+        [sys.executable, "-m", "tetra", "demo", "--help"], capture_output=True, text=True, timeout=60
+    )
     assert result.returncode == 0
     assert "``" not in result.stdout and "[b]" not in result.stdout
     assert "--headless" in result.stdout and "--duration" in result.stdout

@@ -30,10 +30,24 @@ ROOT = Path(__file__).resolve().parents[1]
 def staged(tmp_path_factory: pytest.TempPathFactory) -> Path:
     dest = tmp_path_factory.mktemp("stage")
     subprocess.run(
-        ["bash", str(ROOT / "deploy" / "install.sh"), "--destdir", str(dest), "--no-venv",
-         "--prefix", "/opt/tetra-test", "--user", "tetratest", "--router-user", "tetratest-router",
-         "--robot-id", "bench1"],
-        check=True, capture_output=True, text=True,
+        [
+            "bash",
+            str(ROOT / "deploy" / "install.sh"),
+            "--destdir",
+            str(dest),
+            "--no-venv",
+            "--prefix",
+            "/opt/tetra-test",
+            "--user",
+            "tetratest",
+            "--router-user",
+            "tetratest-router",
+            "--robot-id",
+            "bench1",
+        ],
+        check=True,
+        capture_output=True,
+        text=True,
     )
     return dest
 
@@ -111,8 +125,9 @@ def test_check_fails_for_a_missing_or_unreadable_file() -> None:
 
 
 def _check_fails_for_a_missing_or_unreadable_file(stage: Path) -> None:
-    subprocess.run(["bash", str(ROOT / "deploy/install.sh"), "--destdir", str(stage), "--no-venv"], check=True,
-                   capture_output=True)
+    subprocess.run(
+        ["bash", str(ROOT / "deploy/install.sh"), "--destdir", str(stage), "--no-venv"], check=True, capture_output=True
+    )
     toml = stage / CONF / "robot.toml"
     os.chmod(toml, 0o644)  # installed root:tetra 0640; here the checking user must read the TOML itself
     check = [sys.executable, "-m", "tetra", "edge", "--config", str(toml), "--check"]
@@ -124,8 +139,9 @@ def _check_fails_for_a_missing_or_unreadable_file(stage: Path) -> None:
     shutil.copy(ROOT / "deploy/zenoh/edge.json5", stage / CONF / "zenoh/edge.json5")
     os.chmod(stage / CONF / "zenoh/edge.json5", 0o000)
     if os.geteuid() == 0:  # root reads anything: check as an unprivileged user, as the service would run
-        unreadable = subprocess.run(["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", *check],
-                                    capture_output=True, text=True)
+        unreadable = subprocess.run(
+            ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", *check], capture_output=True, text=True
+        )
     else:
         unreadable = subprocess.run(check, capture_output=True, text=True)
     assert unreadable.returncode == 2 and "not readable" in unreadable.stderr, unreadable.stderr
@@ -134,8 +150,7 @@ def _check_fails_for_a_missing_or_unreadable_file(stage: Path) -> None:
 def test_an_open_lan_edge_must_be_asked_for_and_warns(tmp_path: Path) -> None:
     toml = tmp_path / "robot.toml"
     shutil.copy(ROOT / "deploy/zenoh/peer-lan.json5", tmp_path / "peer-lan.json5")
-    base = ('robot_id = "open1"\n[zenoh]\nmode = "peer"\nconfig_file = "peer-lan.json5"\n'
-            '[regulator]\ndriver = "lag"\n')
+    base = 'robot_id = "open1"\n[zenoh]\nmode = "peer"\nconfig_file = "peer-lan.json5"\n[regulator]\ndriver = "lag"\n'
     toml.write_text(base)
     check = [sys.executable, "-m", "tetra", "edge", "--config", str(toml), "--check"]
     refused = subprocess.run(check, capture_output=True, text=True)
@@ -146,8 +161,12 @@ def test_an_open_lan_edge_must_be_asked_for_and_warns(tmp_path: Path) -> None:
 
 
 def test_open_mode_of_install_sh_is_explicit(tmp_path: Path) -> None:
-    result = subprocess.run(["bash", str(ROOT / "deploy/install.sh"), "--destdir", str(tmp_path), "--no-venv",
-                             "--open"], capture_output=True, text=True, check=True)
+    result = subprocess.run(
+        ["bash", str(ROOT / "deploy/install.sh"), "--destdir", str(tmp_path), "--no-venv", "--open"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     assert "OPEN LAN mode" in result.stderr
     config = EdgeConfig.load(tmp_path / CONF / "robot.toml")
     assert config.edge.allow_open and config.zenoh.config_file == "zenoh/peer-lan.json5"
@@ -160,8 +179,9 @@ class Proc:
 
     def __init__(self, argv: list[str], cwd: Path) -> None:
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        self.popen = subprocess.Popen(argv, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                      env=env)
+        self.popen = subprocess.Popen(
+            argv, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
+        )
         self.lines: list[str] = []
         threading.Thread(target=self._read, daemon=True).start()
 
@@ -182,9 +202,23 @@ class Proc:
 def installed(tmp_path: Path) -> Iterator[tuple[Path, int]]:
     port = free_port()
     stage = tmp_path / "stage"
-    subprocess.run(["bash", str(ROOT / "deploy/install.sh"), "--destdir", str(stage), "--no-venv",
-                    "--robot-id", "inst1", "--router-host", "127.0.0.1", "--port", str(port)],
-                   check=True, capture_output=True)
+    subprocess.run(
+        [
+            "bash",
+            str(ROOT / "deploy/install.sh"),
+            "--destdir",
+            str(stage),
+            "--no-venv",
+            "--robot-id",
+            "inst1",
+            "--router-host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+        ],
+        check=True,
+        capture_output=True,
+    )
     conf = stage / CONF
     toml = conf / "robot.toml"
     # this machine has no DAQ and no stereo camera: the lag model and no camera, nothing else changed
@@ -194,30 +228,67 @@ def installed(tmp_path: Path) -> Iterator[tuple[Path, int]]:
 
 
 @pytest.mark.slow
-def test_the_staged_install_starts_and_a_console_with_its_credentials_drives(installed: tuple[Path, int],
-                                                                              tmp_path: Path) -> None:
+def test_the_staged_install_starts_and_a_console_with_its_credentials_drives(
+    installed: tuple[Path, int], tmp_path: Path
+) -> None:
     conf, port = installed
     track = tmp_path / "forward.csv"
     track.write_text("t,sigma_x,sigma_y,deadman\n0.0,0.0,0.08,1\n36000.0,0.0,0.08,1\n")
     tetra = [sys.executable, "-m", "tetra"]
-    procs = [Proc([*tetra, "router", "--config", "zenoh/router.json5", "--policy", "access.toml",
-                   "--listen", f"tcp/127.0.0.1:{port}"], cwd=conf)]  # the unit's command, on loopback only
+    procs = [
+        Proc(
+            [
+                *tetra,
+                "router",
+                "--config",
+                "zenoh/router.json5",
+                "--policy",
+                "access.toml",
+                "--listen",
+                f"tcp/127.0.0.1:{port}",
+            ],
+            cwd=conf,
+        )
+    ]  # the unit's command, on loopback only
     try:
         time.sleep(0.5)
         procs.append(Proc([*tetra, "edge", "--config", str(conf / "robot.toml")], cwd=tmp_path))
-        console = Proc([*tetra, "console", "--headless", "--config", str(conf / "consoles/op1/console.toml"),
-                        "--input", "replay", "--track", str(track)], cwd=tmp_path)
+        console = Proc(
+            [
+                *tetra,
+                "console",
+                "--headless",
+                "--config",
+                str(conf / "consoles/op1/console.toml"),
+                "--input",
+                "replay",
+                "--track",
+                str(track),
+            ],
+            cwd=tmp_path,
+        )
         procs.append(console)
 
         def drives() -> bool:
             line = console.lines[-1] if console.lines else ""
             return all(f in line for f in ("robot=online", "control=yes", "mode=forward"))
 
-        assert wait_for(drives, 60.0), "\n".join(f"--- {p.popen.args[3]}:\n" + "\n".join(p.lines[-15:])
-                                                for p in procs)
+        assert wait_for(drives, 60.0), "\n".join(f"--- {p.popen.args[3]}:\n" + "\n".join(p.lines[-15:]) for p in procs)
         # the viewer's credentials connect too, but never get control
-        viewer = Proc([*tetra, "console", "--headless", "--config", str(conf / "consoles/viewer1/console.toml"),
-                       "--input", "replay", "--track", str(track)], cwd=tmp_path)
+        viewer = Proc(
+            [
+                *tetra,
+                "console",
+                "--headless",
+                "--config",
+                str(conf / "consoles/viewer1/console.toml"),
+                "--input",
+                "replay",
+                "--track",
+                str(track),
+            ],
+            cwd=tmp_path,
+        )
         procs.append(viewer)
         assert wait_for(lambda: any("robot=online" in line for line in viewer.lines), 60.0)
         time.sleep(1.0)
@@ -229,8 +300,11 @@ def test_the_staged_install_starts_and_a_console_with_its_credentials_drives(ins
 
 
 def test_unknown_option_is_refused(tmp_path: Path) -> None:
-    result = subprocess.run(["bash", str(ROOT / "deploy" / "install.sh"), "--destdir", str(tmp_path), "--bogus"],
-                            capture_output=True, text=True)
+    result = subprocess.run(
+        ["bash", str(ROOT / "deploy" / "install.sh"), "--destdir", str(tmp_path), "--bogus"],
+        capture_output=True,
+        text=True,
+    )
     assert result.returncode == 2
     assert "unknown option --bogus" in result.stderr
 
@@ -238,8 +312,11 @@ def test_unknown_option_is_refused(tmp_path: Path) -> None:
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze is not installed")
 def test_units_pass_systemd_analyze(staged: Path) -> None:
     for name in ("tetra-edge.service", "tetra-router.service"):
-        result = subprocess.run(["systemd-analyze", "verify", "--man=no", str(staged / "etc/systemd/system" / name)],
-                                capture_output=True, text=True)
+        result = subprocess.run(
+            ["systemd-analyze", "verify", "--man=no", str(staged / "etc/systemd/system" / name)],
+            capture_output=True,
+            text=True,
+        )
         # verify complains about the missing ExecStart binary on this machine; anything else is a unit error
         errors = [line for line in result.stderr.splitlines() if line and "/opt/tetra-test" not in line]
         assert not errors, errors

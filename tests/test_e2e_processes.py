@@ -33,8 +33,6 @@ REST = 0.5  # bar, pressure.offset: every PMA of a straight limb
 TIMEOUT = 30.0
 
 
-
-
 class Proc:
     """A child process whose output lines are collected by a thread."""
 
@@ -103,8 +101,9 @@ class StateWatch:
             return None
 
 
-def wait_until(what: str, condition: Callable[[], bool], timeout: float = TIMEOUT,
-               context: Callable[[], str] = lambda: "") -> float:
+def wait_until(
+    what: str, condition: Callable[[], bool], timeout: float = TIMEOUT, context: Callable[[], str] = lambda: ""
+) -> float:
     """Wait for ``condition``; return how long it took. Fails with ``what`` and some context."""
     start = time.monotonic()
     while time.monotonic() - start < timeout:
@@ -115,13 +114,17 @@ def wait_until(what: str, condition: Callable[[], bool], timeout: float = TIMEOU
 
 
 def driving(state: RobotState | None, console_id: str) -> bool:
-    return (state is not None and state.safety.lease_holder == console_id and state.gait.mode == "forward"
-            and state.gait.rho3 > 0.02 and not state.safety.watchdog_tripped)
+    return (
+        state is not None
+        and state.safety.lease_holder == console_id
+        and state.gait.mode == "forward"
+        and state.gait.rho3 > 0.02
+        and not state.safety.watchdog_tripped
+    )
 
 
 def at_rest(state: RobotState | None) -> bool:
-    return (state is not None and state.safety.watchdog_tripped
-            and all(abs(p - REST) < 1e-6 for p in state.pressures))
+    return state is not None and state.safety.watchdog_tripped and all(abs(p - REST) < 1e-6 for p in state.pressures)
 
 
 class System:
@@ -145,21 +148,49 @@ class System:
         self.console: Proc | None = None
 
     def start_router(self) -> None:
-        self.router = Proc("router", tetra("router", "--listen", self.endpoint,
-                                           "--set", "scouting/gossip/enabled=false",
-                                           "--set", "transport/link/tx/lease=1000"))
+        self.router = Proc(
+            "router",
+            tetra(
+                "router",
+                "--listen",
+                self.endpoint,
+                "--set",
+                "scouting/gossip/enabled=false",
+                "--set",
+                "transport/link/tx/lease=1000",
+            ),
+        )
 
     def start_edge(self) -> None:
         self.edge = Proc("edge", tetra("edge", "--config", str(self.edge_config)))
 
     def start_console(self) -> None:
-        self.console = Proc("console", tetra("console", "--headless", "--robot", ROBOT, "--mode", "client",
-                                             "--connect", self.endpoint, "--console-id", self.console_id,
-                                             "--input", "replay", "--track", str(self.track)))
+        self.console = Proc(
+            "console",
+            tetra(
+                "console",
+                "--headless",
+                "--robot",
+                ROBOT,
+                "--mode",
+                "client",
+                "--connect",
+                self.endpoint,
+                "--console-id",
+                self.console_id,
+                "--input",
+                "replay",
+                "--track",
+                str(self.track),
+            ),
+        )
 
     def context(self) -> str:
-        return "\n".join(f"--- {p.name} (exit {p.popen.poll()}):\n{p.output()}"
-                         for p in (self.router, self.edge, self.console) if p is not None)
+        return "\n".join(
+            f"--- {p.name} (exit {p.popen.poll()}):\n{p.output()}"
+            for p in (self.router, self.edge, self.console)
+            if p is not None
+        )
 
     def observer_config(self) -> Any:
         config = zenoh.Config()
@@ -202,38 +233,50 @@ def console_says(system: System, *fragments: str) -> Callable[[], bool]:
 def test_console_killed_with_sigkill_brings_the_robot_to_rest(system: System) -> None:
     with zenoh.open(system.observer_config()) as session:
         watch = StateWatch(session)
-        wait_until("the console to drive the robot forward", lambda: driving(watch.fresh(), system.console_id),
-                   context=system.context)
+        wait_until(
+            "the console to drive the robot forward",
+            lambda: driving(watch.fresh(), system.console_id),
+            context=system.context,
+        )
         assert system.console is not None
         system.console.popen.kill()  # SIGKILL: no clean close, no last message
-        took = wait_until("the edge to bring the robot to rest", lambda: at_rest(watch.fresh()),
-                          context=system.context)
+        took = wait_until("the edge to bring the robot to rest", lambda: at_rest(watch.fresh()), context=system.context)
         print(f"console SIGKILL -> all 12 PMAs at rest in {took:.3f} s (watchdog 0.3 s plus the gait's ramp)")
         state = watch.fresh()
         assert state is not None and state.safety.lease_holder in (None, system.console_id)
 
 
 def test_edge_killed_and_restarted_console_reconnects_and_drives_again(system: System) -> None:
-    wait_until("the console to drive", console_says(system, "robot=online", "control=yes", "mode=forward"),
-               context=system.context)
+    wait_until(
+        "the console to drive",
+        console_says(system, "robot=online", "control=yes", "mode=forward"),
+        context=system.context,
+    )
     assert system.edge is not None
     system.edge.popen.kill()
-    wait_until("the console to show the robot offline", console_says(system, "robot=offline"),
-               context=system.context)
+    wait_until("the console to show the robot offline", console_says(system, "robot=offline"), context=system.context)
     system.start_edge()
-    took = wait_until("the console to drive again", console_says(system, "robot=online", "control=yes",
-                                                                 "mode=forward"), context=system.context)
+    took = wait_until(
+        "the console to drive again",
+        console_says(system, "robot=online", "control=yes", "mode=forward"),
+        context=system.context,
+    )
     print(f"edge restart -> console drives again {took:.2f} s after the new edge was started")
 
 
 def test_router_restart_both_sides_recover(system: System) -> None:
-    wait_until("the console to drive", console_says(system, "robot=online", "control=yes", "mode=forward"),
-               context=system.context)
+    wait_until(
+        "the console to drive",
+        console_says(system, "robot=online", "control=yes", "mode=forward"),
+        context=system.context,
+    )
     assert system.router is not None
     system.router.stop(signal.SIGTERM)
-    wait_until("the console to show the robot offline", console_says(system, "robot=offline"),
-               context=system.context)
+    wait_until("the console to show the robot offline", console_says(system, "robot=offline"), context=system.context)
     system.start_router()
-    took = wait_until("both sides to recover through the new router",
-                      console_says(system, "robot=online", "control=yes", "mode=forward"), context=system.context)
+    took = wait_until(
+        "both sides to recover through the new router",
+        console_says(system, "robot=online", "control=yes", "mode=forward"),
+        context=system.context,
+    )
     print(f"router restart -> console drives again {took:.2f} s after the new router was started")

@@ -122,8 +122,9 @@ TYPOS = [  # (the TOML, the unknown key, the key it names as the one meant)
 
 
 @pytest.mark.parametrize(("text", "key", "meant"), TYPOS, ids=[key for _, key, _ in TYPOS])
-def test_check_refuses_a_typo_in_every_table(tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str,
-                                              key: str, meant: str | None) -> None:
+def test_check_refuses_a_typo_in_every_table(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str, key: str, meant: str | None
+) -> None:
     from robot_edge.service import main
 
     path = tmp_path / "robot.toml"

@@ -256,19 +256,36 @@ fuzz_payloads = st.one_of(
     ),
     st.builds(
         lambda seq, sx, sy, estop, reset, control, console: encode_intent(
-            Intent(seq=seq, sent=0.0, console_id=console, epoch=1, sigma_x=sx, sigma_y=sy, estop=estop, reset=reset,
-                   control=control)
+            Intent(
+                seq=seq,
+                sent=0.0,
+                console_id=console,
+                epoch=1,
+                sigma_x=sx,
+                sigma_y=sy,
+                estop=estop,
+                reset=reset,
+                control=control,
+            )
         ),
-        st.integers(0, 50), st.floats(-0.12, 0.12), st.floats(-0.12, 0.12), st.booleans(), st.booleans(),
-        st.sampled_from(["keep", "take", "release"]), st.sampled_from(["op1", "op2"]),
+        st.integers(0, 50),
+        st.floats(-0.12, 0.12),
+        st.floats(-0.12, 0.12),
+        st.booleans(),
+        st.booleans(),
+        st.sampled_from(["keep", "take", "release"]),
+        st.sampled_from(["op1", "op2"]),
     ),
 )
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
-    st.lists(st.tuples(st.floats(-0.12, 0.12), st.floats(-0.12, 0.12), st.lists(fuzz_payloads, max_size=6)),
-             min_size=30, max_size=60),
+    st.lists(
+        st.tuples(st.floats(-0.12, 0.12), st.floats(-0.12, 0.12), st.lists(fuzz_payloads, max_size=6)),
+        min_size=30,
+        max_size=60,
+    ),
 )
 def test_fuzzed_payloads_never_crash_or_escape_the_safety_filter(
     batches: list[tuple[float, float, list[bytes]]],
@@ -281,8 +298,9 @@ def test_fuzzed_payloads_never_crash_or_escape_the_safety_filter(
     offered = 0
     driver_seq = 1000  # ahead of the fuzzed op1 sequence numbers (0..50), so the driver stays in order
     for sigma_x, sigma_y, batch in batches:
-        intent = Intent(seq=driver_seq, sent=0.0, console_id="op1", epoch=1, sigma_x=sigma_x, sigma_y=sigma_y,
-                        control="take")
+        intent = Intent(
+            seq=driver_seq, sent=0.0, console_id="op1", epoch=1, sigma_x=sigma_x, sigma_y=sigma_y, control="take"
+        )
         driver_seq += 1
         rig.inbox.offer(encode_intent(intent), rig.t)
         offered += 1

@@ -44,8 +44,6 @@ REST = np.array(rest_pressures(RobotConfig()))
 WAIT = 30.0  # s; generous, for a loaded 2-core machine
 
 
-
-
 wait_until = functools.partial(wait_until, timeout=WAIT)
 
 
@@ -66,15 +64,27 @@ class Edge:
 
     def __init__(self, **edge: Any) -> None:
         self.port = free_port()
-        settings = {"control_rate": 100.0, "state_rate": 50.0, "watchdog": 0.15, "lease_timeout": 0.3,
-                    "slew_rate": 1e4, "max_intent_delay": 0.0, **edge}
-        self.config = EdgeConfig.from_mapping({
-            "robot_id": ROBOT,
-            "edge": settings,
-            "zenoh": {"listen": [f"tcp/127.0.0.1:{self.port}"], "multicast_scouting": False,
-                      "gossip_scouting": False},
-            "regulator": {"driver": "lag", "tau": 0.0},
-        })
+        settings = {
+            "control_rate": 100.0,
+            "state_rate": 50.0,
+            "watchdog": 0.15,
+            "lease_timeout": 0.3,
+            "slew_rate": 1e4,
+            "max_intent_delay": 0.0,
+            **edge,
+        }
+        self.config = EdgeConfig.from_mapping(
+            {
+                "robot_id": ROBOT,
+                "edge": settings,
+                "zenoh": {
+                    "listen": [f"tcp/127.0.0.1:{self.port}"],
+                    "multicast_scouting": False,
+                    "gossip_scouting": False,
+                },
+                "regulator": {"driver": "lag", "tau": 0.0},
+            }
+        )
         self.service = EdgeService(self.config)
         self.ticks: list[Tick] = []
         self._lock = threading.Lock()
@@ -83,9 +93,16 @@ class Edge:
         loop = self.service.loop
         assert loop is not None
         out = report.output
-        tick = Tick(report.now, report.commanded.copy(), report.watchdog_tripped, report.intent_age, report.safety,
-                    None if out is None else out.mode.value, None if out is None else out.pressures,
-                    loop.lease.holder)
+        tick = Tick(
+            report.now,
+            report.commanded.copy(),
+            report.watchdog_tripped,
+            report.intent_age,
+            report.safety,
+            None if out is None else out.mode.value,
+            None if out is None else out.pressures,
+            loop.lease.holder,
+        )
         with self._lock:
             self.ticks.append(tick)
 
@@ -119,8 +136,9 @@ class Console:
         self._sub = self.session.declare_subscriber(keys.state(ROBOT), self._on_state)
         liveliness = self.session.liveliness()
         self.token = liveliness.declare_token(keys.console_liveliness(ROBOT, console_id)) if token else None
-        self.pub = self.session.declare_publisher(keys.intent(ROBOT, console_id),
-                                                  congestion_control=zenoh.CongestionControl.BLOCK)
+        self.pub = self.session.declare_publisher(
+            keys.intent(ROBOT, console_id), congestion_control=zenoh.CongestionControl.BLOCK
+        )
         self.fields: dict[str, Any] = {}
         self.seq = 0
         self.epoch = random.Random(console_id).randrange(2**32)
@@ -138,8 +156,9 @@ class Console:
             return self.states[-1] if self.states else None
 
     def send(self, **fields: Any) -> None:
-        intent = Intent(seq=self.seq, sent=time.monotonic(), console_id=self.id, epoch=self.epoch,
-                        **{**self.fields, **fields})
+        intent = Intent(
+            seq=self.seq, sent=time.monotonic(), console_id=self.id, epoch=self.epoch, **{**self.fields, **fields}
+        )
         self.seq += 1
         self.pub.put(encode_intent(intent))
 
@@ -328,8 +347,20 @@ def test_fuzzed_payloads_over_the_wire_are_counted_and_harmless(make_edge: Any) 
     fuzzer = console(make_edge, edge, "fuzz", token=False)
     rng = random.Random(1234)
     base = intent_to_dict(Intent(seq=0, sent=0.0, console_id="fuzz", epoch=1))
-    junk: list[object] = [None, True, -1, 2**40, 1e308, float("nan"), float("inf"), "x" * 70, "", [1], {"a": 1},
-                          b"\x00\x01"]
+    junk: list[object] = [
+        None,
+        True,
+        -1,
+        2**40,
+        1e308,
+        float("nan"),
+        float("inf"),
+        "x" * 70,
+        "",
+        [1],
+        {"a": 1},
+        b"\x00\x01",
+    ]
     payloads: list[bytes] = []
     for i in range(400):
         kind = i % 4
@@ -363,8 +394,10 @@ def test_fuzzed_payloads_over_the_wire_are_counted_and_harmless(make_edge: Any) 
 
     wait_until(accounted, what="every fuzz payload rejected for the same reason as in the replay")
     # A state published after the inbox counted them all (an earlier one in the console's history won't do).
-    state = op.wait_state(lambda s: all(s.rejected[k] >= base_counts[k] + v for k, v in expected.items()
-                                        if k != "not_holder"), "a state with every fuzz rejection counted")
+    state = op.wait_state(
+        lambda s: all(s.rejected[k] >= base_counts[k] + v for k, v in expected.items() if k != "not_holder"),
+        "a state with every fuzz rejection counted",
+    )
     assert state.safety.lease_holder == "op1" and state.safety.state == "running"  # op1 still drives
     for reason in ("undecodable", "size", "field", "type", "range"):
         assert state.rejected[reason] > before.rejected[reason], reason

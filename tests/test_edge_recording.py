@@ -70,9 +70,13 @@ def test_tetra_edge_record_in_process_records_exactly_what_the_edge_sent_and_rec
 
     robot = "taprec"
     port = free_port()
-    config = write_loopback_edge_config(tmp_path / "edge.toml", robot, port,
-                                        edge={"control_rate": 100.0, "state_rate": 100.0, "watchdog": 0.3},
-                                        regulator={"driver": "lag", "tau": 0.0})
+    config = write_loopback_edge_config(
+        tmp_path / "edge.toml",
+        robot,
+        port,
+        edge={"control_rate": 100.0, "state_rate": 100.0, "watchdog": 0.3},
+        regulator={"driver": "lag", "tau": 0.0},
+    )
     path = tmp_path / "edge.mcap"
     states_put: list[bytes] = []
     maps_put: list[bytes] = []
@@ -124,9 +128,16 @@ def test_tetra_edge_record_in_process_records_exactly_what_the_edge_sent_and_rec
             pub = console.declare_publisher(keys.intent(robot, "op"))
             assert wait_for(lambda: "op" in transport.consoles_alive)
             for i in range(60):
-                payload = protocol.encode_intent(protocol.Intent(
-                    seq=i, sent=time.time(), console_id="op", epoch=5, sigma_y=0.1,
-                    control="take" if i == 0 else "keep"))
+                payload = protocol.encode_intent(
+                    protocol.Intent(
+                        seq=i,
+                        sent=time.time(),
+                        console_id="op",
+                        epoch=5,
+                        sigma_y=0.1,
+                        control="take" if i == 0 else "keep",
+                    )
+                )
                 pub.put(payload)
                 sent.append(payload)
                 if i % 2 == 0:  # the vision worker's and the ground-truth thread's publishing paths
@@ -160,8 +171,14 @@ def test_tetra_edge_record_in_process_records_exactly_what_the_edge_sent_and_rec
     assert all(p in set(states_put) for p in seen)  # what the console received is what was recorded
     headers = [m.json()["header"]["sequence"] for m in recorded if m.kind == KIND_MAP_HEADER]
     assert headers == list(range(0, 60, 2))
-    assert {m.kind for m in recorded} <= {KIND_STATE, KIND_MAP, KIND_MAP_HEADER, KIND_SIM_POSE, KIND_INTENT,
-                                          KIND_LIVELINESS}
+    assert {m.kind for m in recorded} <= {
+        KIND_STATE,
+        KIND_MAP,
+        KIND_MAP_HEADER,
+        KIND_SIM_POSE,
+        KIND_INTENT,
+        KIND_LIVELINESS,
+    }
     assert [m.log_time for m in recorded] == sorted(m.log_time for m in recorded)
 
     # Liveliness: the robot's token spans the recording; the console came and went.
@@ -229,8 +246,9 @@ def test_a_failing_recorder_never_stops_publishing_or_the_intent_callback() -> N
     from robot_edge.transport import EdgeTransport
 
     config = EdgeConfig.from_mapping({"robot_id": "tapfail", "regulator": {"driver": "lag"}})
-    inbox = Inbox(RejectCounters(), SequenceGate(epoch_grace=0.3, max_delay=1.0),
-                  sigma_max=config.robot.joystick.sigma_max)
+    inbox = Inbox(
+        RejectCounters(), SequenceGate(epoch_grace=0.3, max_delay=1.0), sigma_max=config.robot.joystick.sigma_max
+    )
     offered: list[bytes] = []
     original = inbox.offer
     inbox.offer = lambda payload, *rest: (offered.append(payload), original(payload, *rest))[1]  # type: ignore[method-assign]
@@ -242,8 +260,13 @@ def test_a_failing_recorder_never_stops_publishing_or_the_intent_callback() -> N
     transport.publish_disparity(b"map")
     intent = protocol.encode_intent(protocol.Intent(seq=0, sent=time.time(), console_id="op", epoch=1))
     transport._on_intent(_FakeSample(keys.intent("tapfail", "op"), intent, zenoh.SampleKind.PUT))  # type: ignore[arg-type]
-    transport._on_console_liveliness(_FakeSample(keys.console_liveliness("tapfail", "op"), b"",  # type: ignore[arg-type]
-                                                 zenoh.SampleKind.PUT))
+    transport._on_console_liveliness(
+        _FakeSample(
+            keys.console_liveliness("tapfail", "op"),
+            b"",  # type: ignore[arg-type]
+            zenoh.SampleKind.PUT,
+        )
+    )
     assert state_pub.sent == [b"state"] and map_pub.sent == [b"map"]
     assert offered == [intent] and transport.consoles_alive == {"op"}
     assert transport.record_errors == 4 and transport.publish_errors == 0 and transport.callback_errors == 0

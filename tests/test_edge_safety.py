@@ -242,8 +242,9 @@ def test_a_reset_clears_the_fault_flag_with_the_latch() -> None:
 
 @settings(max_examples=200)
 @given(
-    st.lists(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=12, max_size=12), min_size=1,
-             max_size=20),
+    st.lists(
+        st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=12, max_size=12), min_size=1, max_size=20
+    ),
     st.floats(1e-4, 0.05),
     st.floats(0.1, 100.0),
 )

@@ -27,12 +27,14 @@ ROOT = Path(__file__).resolve().parents[1]
 REST = [0.5] * 12
 
 
-
-
 def write_config(tmp_path: Path, port: int, robot_id: str = "svc1") -> Path:
-    return write_loopback_edge_config(tmp_path / "robot.toml", robot_id, port,
-                                      edge={"watchdog": 0.2, "lease_timeout": 0.5},
-                                      regulator={"driver": "dry-run", "path": "commands.csv", "flush_every": 1})
+    return write_loopback_edge_config(
+        tmp_path / "robot.toml",
+        robot_id,
+        port,
+        edge={"watchdog": 0.2, "lease_timeout": 0.5},
+        regulator={"driver": "dry-run", "path": "commands.csv", "flush_every": 1},
+    )
 
 
 def rows(path: Path) -> list[list[float]]:
@@ -78,8 +80,14 @@ def test_signal_while_driving_writes_rest_and_exits_cleanly(tmp_path: Path, sign
     port = free_port()
     config = write_config(tmp_path, port)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen([sys.executable, "-m", "tetra", "edge", "--config", str(config), "--log-level", "WARNING"],
-                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tetra", "edge", "--config", str(config), "--log-level", "WARNING"],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     csv_path = tmp_path / "commands.csv"
     robot_gone = threading.Event()
     try:
@@ -94,15 +102,20 @@ def test_signal_while_driving_writes_rest_and_exits_cleanly(tmp_path: Path, sign
         with zenoh.open(conf) as session:
             session.liveliness().declare_subscriber(
                 keys.robot_liveliness("svc1"),
-                lambda s: robot_gone.set() if s.kind == zenoh.SampleKind.DELETE else None, history=True)
+                lambda s: robot_gone.set() if s.kind == zenoh.SampleKind.DELETE else None,
+                history=True,
+            )
             token = session.liveliness().declare_token(keys.console_liveliness("svc1", "op1"))
             pub = session.declare_publisher(keys.intent("svc1", "op1"))
             seq = 0
 
             def driving() -> bool:
                 nonlocal seq
-                pub.put(encode_intent(Intent(seq=seq, sent=time.monotonic(), console_id="op1", epoch=1,
-                                             sigma_y=0.12, control="take")))
+                pub.put(
+                    encode_intent(
+                        Intent(seq=seq, sent=time.monotonic(), console_id="op1", epoch=1, sigma_y=0.12, control="take")
+                    )
+                )
                 seq += 1
                 written = rows(csv_path)
                 return bool(written) and max(written[-1]) > 1.0  # the limbs are really pressurised

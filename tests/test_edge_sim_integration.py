@@ -49,19 +49,19 @@ WAIT = 60.0  # s; generous, for a loaded 2-core machine running MuJoCo in real t
 TOP3 = next(o.index for o in ORIENTATIONS if o.top_limb == 3)
 
 
-
-
 wait_until = functools.partial(wait_until, timeout=WAIT)
 
 
 def quat_to_matrix(q: list[float]) -> np.ndarray:
     """Independent oracle: the rotation matrix of a unit quaternion (w, x, y, z), written out."""
     w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 # --- tick by tick: the control loop's orientation rules -------------------------------------------------
@@ -88,11 +88,18 @@ class Rig:
     """A control loop on a fake clock and a console that holds the lease."""
 
     def __init__(self) -> None:
-        self.config = EdgeConfig.from_mapping({
-            "edge": {"control_rate": 1 / PERIOD, "watchdog": 0.1, "lease_timeout": 0.5, "max_intent_delay": 0.0,
-                     "slew_rate": 1e4},
-            "regulator": {"driver": "lag"},
-        })
+        self.config = EdgeConfig.from_mapping(
+            {
+                "edge": {
+                    "control_rate": 1 / PERIOD,
+                    "watchdog": 0.1,
+                    "lease_timeout": 0.5,
+                    "max_intent_delay": 0.0,
+                    "slew_rate": 1e4,
+                },
+                "regulator": {"driver": "lag"},
+            }
+        )
         self.driver = RecordingDriver({}, self.config.robot, {})
         self.driver.connect()
         e = self.config.edge
@@ -279,8 +286,10 @@ class Console:
         self.states: list[RobotState] = []
         self.poses: list[dict[str, Any]] = []
         self.bad_poses = 0
-        self._subs = [self.session.declare_subscriber(keys.state(ROBOT_ID), self._on_state),
-                      self.session.declare_subscriber(keys.sim_pose(ROBOT_ID), self._on_pose)]
+        self._subs = [
+            self.session.declare_subscriber(keys.state(ROBOT_ID), self._on_state),
+            self.session.declare_subscriber(keys.sim_pose(ROBOT_ID), self._on_pose),
+        ]
         self.token = self.session.liveliness().declare_token(keys.console_liveliness(ROBOT_ID, "op1"))
         self.pub = self.session.declare_publisher(keys.intent(ROBOT_ID, "op1"))
         self.fields: dict[str, Any] = {}
@@ -325,8 +334,9 @@ class Console:
         while not self._stop.wait(0.02):
             with self._lock:
                 fields = dict(self.fields)
-            intent = Intent(seq=self.seq, sent=time.monotonic(), console_id="op1", epoch=self.epoch,
-                            control="take", **fields)
+            intent = Intent(
+                seq=self.seq, sent=time.monotonic(), console_id="op1", epoch=self.epoch, control="take", **fields
+            )
             self.seq += 1
             self.pub.put(encode_intent(intent))
 
@@ -343,13 +353,15 @@ def sim_edge() -> Iterator[Callable[..., tuple[EdgeService, Console]]]:
 
     def factory(**sim: Any) -> tuple[EdgeService, Console]:
         port = free_port()
-        config = EdgeConfig.from_mapping({
-            "robot_id": ROBOT_ID,
-            "edge": {"control_rate": 100.0, "state_rate": 20.0, "watchdog": 0.3, "lease_timeout": 1.0},
-            "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "multicast_scouting": False, "gossip_scouting": False},
-            "regulator": {"driver": "sim"},
-            "sim": {"world": "carpet", **sim},
-        })
+        config = EdgeConfig.from_mapping(
+            {
+                "robot_id": ROBOT_ID,
+                "edge": {"control_rate": 100.0, "state_rate": 20.0, "watchdog": 0.3, "lease_timeout": 1.0},
+                "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "multicast_scouting": False, "gossip_scouting": False},
+                "regulator": {"driver": "sim"},
+                "sim": {"world": "carpet", **sim},
+            }
+        )
         service = EdgeService(config)
         service.start()
         console = Console(port)
@@ -405,12 +417,21 @@ def test_sim_pose_messages_decode_and_move_when_driven(sim_edge: Any) -> None:
     # Stopped and at rest, the last message is where the simulation says the robot is.
     console.drive()
     sim: Any = service.driver.simulation  # type: ignore[union-attr]
-    wait_until(lambda: (s := console.latest_state()) is not None and s.gait.mode == "rest" and s.gait.rho3 == 0.0
-             and s.gait.rho4 == 0.0, "the gait at rest")
+    wait_until(
+        lambda: (
+            (s := console.latest_state()) is not None
+            and s.gait.mode == "rest"
+            and s.gait.rho3 == 0.0
+            and s.gait.rho4 == 0.0
+        ),
+        "the gait at rest",
+    )
     sent = service.transport.sim_pose_sent if service.transport is not None else 0
     wait_until(lambda: service.transport is not None and service.transport.sim_pose_sent > sent + 25, "more poses")
-    wait_until(lambda: np.allclose(console.pose_list()[-1]["position"], sim.pose().position, atol=1e-3),
-             "the pose message to match the simulation at rest")
+    wait_until(
+        lambda: np.allclose(console.pose_list()[-1]["position"], sim.pose().position, atol=1e-3),
+        "the pose message to match the simulation at rest",
+    )
 
 
 @pytest.mark.slow
@@ -435,12 +456,16 @@ def test_topple_reaches_the_state_once_settled_and_is_only_suggested(sim_edge: A
 def test_auto_remap_applies_the_suggestion_once_and_the_operator_still_wins(sim_edge: Any) -> None:
     service, console = sim_edge(auto_remap=True)
     console.drive(orientation=0)  # holds the lease, stick centred, repeating orientation 0 throughout
-    wait_until(lambda: (s := console.latest_state()) is not None and s.safety.lease_holder == "op1"
-             and s.pose.top_limb == 1, "control and an upright, settled robot")
+    wait_until(
+        lambda: (s := console.latest_state()) is not None and s.safety.lease_holder == "op1" and s.pose.top_limb == 1,
+        "control and an upright, settled robot",
+    )
     sim: Any = service.driver.simulation  # type: ignore[union-attr]
     sim.place(0.0, 0.0, 0.0, rotation=ORIENTATIONS[TOP3].rotation.T)
-    wait_until(lambda: (s := console.latest_state()) is not None and ORIENTATIONS[s.gait.orientation].top_limb == 3,
-             "the edge to remap by itself")
+    wait_until(
+        lambda: (s := console.latest_state()) is not None and ORIENTATIONS[s.gait.orientation].top_limb == 3,
+        "the edge to remap by itself",
+    )
     state = console.latest_state()
     assert state is not None
     remapped = state.gait.orientation
@@ -455,8 +480,9 @@ def test_auto_remap_applies_the_suggestion_once_and_the_operator_still_wins(sim_
     # The operator remaps (another front limb): the operator's choice wins and the edge does not fight it.
     other = next(o.index for o in ORIENTATIONS if o.top_limb == 3 and o.index != remapped)
     console.drive(orientation=other)
-    wait_until(lambda: (s := console.latest_state()) is not None and s.gait.orientation == other,
-               "the operator's remap")
+    wait_until(
+        lambda: (s := console.latest_state()) is not None and s.gait.orientation == other, "the operator's remap"
+    )
     seen = console.state_count()
     wait_until(lambda: console.state_count() > seen + 40, "40 more states")
     state = console.latest_state()
@@ -466,10 +492,15 @@ def test_auto_remap_applies_the_suggestion_once_and_the_operator_still_wins(sim_
 @pytest.mark.parametrize("bad", [0.0, -5.0, 2000.0, math.nan, "fast", True])
 def test_a_bad_pose_rate_is_a_config_error_naming_the_key(bad: Any) -> None:
     with pytest.raises(ConfigError, match=r"sim\.pose_rate"):  # refused on reading the file: nothing is opened
-        EdgeConfig.from_mapping({
-            "robot_id": ROBOT_ID,
-            "zenoh": {"listen": [f"tcp/127.0.0.1:{free_port()}"], "multicast_scouting": False,
-                      "gossip_scouting": False},
-            "regulator": {"driver": "sim"},
-            "sim": {"pose_rate": bad},
-        })
+        EdgeConfig.from_mapping(
+            {
+                "robot_id": ROBOT_ID,
+                "zenoh": {
+                    "listen": [f"tcp/127.0.0.1:{free_port()}"],
+                    "multicast_scouting": False,
+                    "gossip_scouting": False,
+                },
+                "regulator": {"driver": "sim"},
+                "sim": {"pose_rate": bad},
+            }
+        )

@@ -46,8 +46,9 @@ def test_open_loop_is_the_default() -> None:
 def test_yaw_rate_tracking_turns_the_stick_into_a_trimmed_straight_crawl() -> None:
     rig = Rig(slew_rate=1e4)
     robot = rig.config.robot
-    steering = Steering(SteeringConfig(yaw_rate=True), robot.joystick.dead_zone, robot.joystick.sigma_max,
-                        robot.gait.period)
+    steering = Steering(
+        SteeringConfig(yaw_rate=True), robot.joystick.dead_zone, robot.joystick.sigma_max, robot.gait.period
+    )
     rig.loop.steering = steering
     rig.loop.imu_reader = FakeReader(rig)  # type: ignore[assignment]
     out = _drive(rig, 4.0, sigma_x=0.12, sigma_y=0.08)
@@ -62,8 +63,12 @@ def test_yaw_rate_tracking_turns_the_stick_into_a_trimmed_straight_crawl() -> No
 def test_a_stale_imu_sample_leaves_the_loop_open() -> None:
     rig = Rig(slew_rate=1e4)
     robot = rig.config.robot
-    rig.loop.steering = Steering(SteeringConfig(yaw_rate=True, max_age=0.1), robot.joystick.dead_zone,
-                                 robot.joystick.sigma_max, robot.gait.period)
+    rig.loop.steering = Steering(
+        SteeringConfig(yaw_rate=True, max_age=0.1),
+        robot.joystick.dead_zone,
+        robot.joystick.sigma_max,
+        robot.gait.period,
+    )
     rig.loop.imu_reader = FakeReader(rig, delay=0.5)  # type: ignore[assignment]
     out = _drive(rig, 3.0, sigma_x=0.12, sigma_y=0.08)
     assert rig.loop.steering.active == ()
@@ -76,25 +81,34 @@ def test_a_stale_imu_sample_leaves_the_loop_open() -> None:
 
 
 def _edge_toml(tmp_path: Path, extra: str, port: int = 7447) -> Path:
-    path = write_loopback_edge_config(tmp_path / "robot.toml", "imu1", port, edge={"watchdog": 0.2},
-                                      regulator={"driver": "lag"})
+    path = write_loopback_edge_config(
+        tmp_path / "robot.toml", "imu1", port, edge={"watchdog": 0.2}, regulator={"driver": "lag"}
+    )
     path.write_text(path.read_text() + extra)
     return path
 
 
-@pytest.mark.parametrize(("extra", "message"), [
-    ('[imu]\ndriver = "sim"\nrat = 50\n', "unknown key 'imu.rat' in [imu] (did you mean 'rate'?)"),
-    ('[imu]\ndriver = "bno055"\nbaud = 9600\n', "unknown key 'imu.baud' in [imu] (did you mean 'baudrate'?)"),
-    ('[imu]\ndriver = "bno055"\nplacement = 9\n', "imu.placement = 9: allowed range is [0, 7]"),
-    ('[imu]\nrate = 50\n', "imu.driver: missing; allowed values are none, sim, bno055"),
-    ('[imu]\ndriver = "sim"\n[steering]\nyaw_rte = true\n',
-     "unknown key 'steering.yaw_rte' in [steering] (did you mean 'yaw_rate'?)"),
-    ('[imu]\ndriver = "sim"\n[steering]\nroll_reach = 0.5\n',
-     "steering.roll_reach = 0.5: allowed range is [0.0, 0.12]"),
-    ('[steering]\nroll = true\n', "steering.roll = true needs an IMU: add an [imu] table"),
-])
-def test_check_names_a_bad_imu_or_steering_key(tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: str,
-                                               message: str) -> None:
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        ('[imu]\ndriver = "sim"\nrat = 50\n', "unknown key 'imu.rat' in [imu] (did you mean 'rate'?)"),
+        ('[imu]\ndriver = "bno055"\nbaud = 9600\n', "unknown key 'imu.baud' in [imu] (did you mean 'baudrate'?)"),
+        ('[imu]\ndriver = "bno055"\nplacement = 9\n', "imu.placement = 9: allowed range is [0, 7]"),
+        ("[imu]\nrate = 50\n", "imu.driver: missing; allowed values are none, sim, bno055"),
+        (
+            '[imu]\ndriver = "sim"\n[steering]\nyaw_rte = true\n',
+            "unknown key 'steering.yaw_rte' in [steering] (did you mean 'yaw_rate'?)",
+        ),
+        (
+            '[imu]\ndriver = "sim"\n[steering]\nroll_reach = 0.5\n',
+            "steering.roll_reach = 0.5: allowed range is [0.0, 0.12]",
+        ),
+        ("[steering]\nroll = true\n", "steering.roll = true needs an IMU: add an [imu] table"),
+    ],
+)
+def test_check_names_a_bad_imu_or_steering_key(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: str, message: str
+) -> None:
     assert main(["--config", str(_edge_toml(tmp_path, extra)), "--check"]) == 2
     assert message in capsys.readouterr().err
 
@@ -119,8 +133,9 @@ class _Sensor:
     def __call__(self) -> Any:
         self.t += 0.01
         self.reads += 1
-        return SimpleNamespace(time=self.t, quaternion=[1.0, 0.0, 0.0, 0.0], gyro=[0.0, 0.0, 0.0],
-                               accel=[0.0, 0.0, 9.81])
+        return SimpleNamespace(
+            time=self.t, quaternion=[1.0, 0.0, 0.0, 0.0], gyro=[0.0, 0.0, 0.0], accel=[0.0, 0.0, 9.81]
+        )
 
 
 def _service(tmp_path: Path, extra: str) -> EdgeService:
@@ -157,8 +172,9 @@ def test_without_an_imu_the_edge_stays_open_loop_and_an_imu_that_fails_says_so(t
 
 def test_the_state_names_the_controllers_the_edge_built() -> None:
     rig = Rig(slew_rate=1e4)
-    config = EdgeConfig.from_mapping({"regulator": {"driver": "lag"}, "imu": {"driver": "sim"},
-                                      "steering": {"yaw_rate": True, "roll": True}})
+    config = EdgeConfig.from_mapping(
+        {"regulator": {"driver": "lag"}, "imu": {"driver": "sim"}, "steering": {"yaw_rate": True, "roll": True}}
+    )
     rig.loop.steering = EdgeBuilder(config).steering()
     rig.loop.imu_reader = FakeReader(rig)  # type: ignore[assignment]
     _drive(rig, 0.2)  # at rest: nothing to steer, Limb1 still held against the roll
@@ -170,8 +186,9 @@ def test_the_state_names_the_controllers_the_edge_built() -> None:
 
 def test_the_operator_switches_each_controller_off_and_on_from_the_intent() -> None:
     rig = Rig(slew_rate=1e4)
-    config = EdgeConfig.from_mapping({"regulator": {"driver": "lag"}, "imu": {"driver": "sim"},
-                                      "steering": {"yaw_rate": True, "roll": True}})
+    config = EdgeConfig.from_mapping(
+        {"regulator": {"driver": "lag"}, "imu": {"driver": "sim"}, "steering": {"yaw_rate": True, "roll": True}}
+    )
     steering = EdgeBuilder(config).steering()
     assert steering is not None
     rig.loop.steering = steering

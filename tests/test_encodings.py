@@ -45,21 +45,32 @@ def test_every_publisher_reply_and_put_names_its_encoding() -> None:
 def test_the_check_finds_a_put_without_an_encoding(tmp_path: Path) -> None:
     """The oracle: the console's image-feedback publisher once had no encoding; so does this snippet's."""
     module = tmp_path / "probe.py"
-    module.write_text("def f(session, q, pub):\n"
-                      "    session.declare_publisher('k', congestion_control=1)\n"
-                      "    self_session = session\n    self_session.put('k', b'x')\n"
-                      "    q.reply('k', b'x')\n    pub.put(b'x')\n"
-                      "    session.declare_publisher('k', encoding='application/msgpack')\n")
+    module.write_text(
+        "def f(session, q, pub):\n"
+        "    session.declare_publisher('k', congestion_control=1)\n"
+        "    self_session = session\n    self_session.put('k', b'x')\n"
+        "    q.reply('k', b'x')\n    pub.put(b'x')\n"
+        "    session.declare_publisher('k', encoding='application/msgpack')\n"
+    )
     assert [line.split(" ", 1)[1] for line in puts_without_encoding(module)] == [
-        "session.declare_publisher(...)", "self_session.put(...)", "q.reply(...)"]
+        "session.declare_publisher(...)",
+        "self_session.put(...)",
+        "q.reply(...)",
+    ]
 
 
-@pytest.mark.parametrize(("key", "encoding"), [
-    (keys.state(ROBOT), "application/msgpack"), (keys.intent(ROBOT, "op"), "application/msgpack"),
-    (keys.estop(ROBOT, "op"), "application/msgpack"), (keys.sim_pose(ROBOT), "application/msgpack"),
-    (keys.image_feedback(ROBOT), "application/msgpack"), (keys.disparity(ROBOT), "application/x-tetra-mapcodec"),
-    (keys.image(ROBOT), "application/x-tetra-image"),
-])
+@pytest.mark.parametrize(
+    ("key", "encoding"),
+    [
+        (keys.state(ROBOT), "application/msgpack"),
+        (keys.intent(ROBOT, "op"), "application/msgpack"),
+        (keys.estop(ROBOT, "op"), "application/msgpack"),
+        (keys.sim_pose(ROBOT), "application/msgpack"),
+        (keys.image_feedback(ROBOT), "application/msgpack"),
+        (keys.disparity(ROBOT), "application/x-tetra-mapcodec"),
+        (keys.image(ROBOT), "application/x-tetra-image"),
+    ],
+)
 def test_the_documented_encoding_of_each_key(key: str, encoding: str) -> None:
     assert keys.encoding_of(key) == encoding
     assert encoding in (ROOT / "docs" / "protocol.md").read_text()

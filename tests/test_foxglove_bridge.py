@@ -147,9 +147,21 @@ class StandIn:
             }
         )
         self.jpeg = b"\xff\xd8\xff\xe0 not really a jpeg, forwarded as it is \xff\xd9"
-        self.image = pack_image(ImageHeader(codec=CODEC_JPEG, quality=80, layout=LAYOUT_LEFT_RECTIFIED, channels=3,
-                                            width=32, height=24, rate=15.0, sequence=1, capture_time=0.0, index=0),
-                                self.jpeg)  # the edge's camera-image message (common/imagemsg.py)
+        self.image = pack_image(
+            ImageHeader(
+                codec=CODEC_JPEG,
+                quality=80,
+                layout=LAYOUT_LEFT_RECTIFIED,
+                channels=3,
+                width=32,
+                height=24,
+                rate=15.0,
+                sequence=1,
+                capture_time=0.0,
+                index=0,
+            ),
+            self.jpeg,
+        )  # the edge's camera-image message (common/imagemsg.py)
 
     def _run(self) -> None:
         while not self._stop.wait(0.06):
@@ -407,7 +419,7 @@ def test_robot_coming_and_going_and_two_bridges_that_never_command() -> None:
     # once op1 holds the lease no one else ever does (the console's own start-up races, such as an intent
     # before its token, may be rejected by the edge and are not the bridges': they put nothing, above)
     holders = [s["safety"]["lease_holder"] for s in states]
-    assert "op1" in holders and set(holders[holders.index("op1"):]) <= {"op1", None}
+    assert "op1" in holders and set(holders[holders.index("op1") :]) <= {"op1", None}
 
 
 @pytest.mark.slow

@@ -180,9 +180,14 @@ def test_tetra_record_files_decode_on_every_channel_with_their_schemas(tmp_path:
     for depth, payload in zip(by_topic[f"{disparity}#depth"], maps, strict=True):
         header, codes = decode_codes(payload)
         assert (depth.encoding, depth.width, depth.height, depth.frame_id) == (
-            "16UC1", header.width, header.height, "camera")
-        assert np.array_equal(np.frombuffer(depth.data, "<u2").reshape(header.height, header.width),
-                              depth_image_mm(header, codes))
+            "16UC1",
+            header.width,
+            header.height,
+            "camera",
+        )
+        assert np.array_equal(
+            np.frombuffer(depth.data, "<u2").reshape(header.height, header.width), depth_image_mm(header, codes)
+        )
     pictures = [unpack_image(p)[1] for _, k, p in DRIVE if k == image]
     assert [(c.format, c.data) for c in by_topic[f"{image}#compressed"]] == [("jpeg", p) for p in pictures]
 

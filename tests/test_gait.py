@@ -76,8 +76,9 @@ def phi_oracle(s: float) -> float:
     return float(brentq(lambda p: 2.0 * math.sin(0.5 * p) ** 2 / p - s, 1.998 * s, hi, xtol=1e-300, rtol=1e-15))
 
 
-def settle(core: GaitCore, command: GaitCommand, seconds: float = 2.0, dt: float = 0.01,
-           state: GaitState | None = None) -> tuple[GaitState, GaitOutput]:
+def settle(
+    core: GaitCore, command: GaitCommand, seconds: float = 2.0, dt: float = 0.01, state: GaitState | None = None
+) -> tuple[GaitState, GaitOutput]:
     """Run ``command`` long enough for radii, blends and the CoG shift to reach their targets."""
     state = core.initial_state() if state is None else state
     out = None
@@ -138,8 +139,10 @@ def pressure_bound_per_second(config: RobotConfig) -> float:
     """
     gait = config.gait
     blend_rate = 1.0 / gait.blend_time
-    speed = max(gait.rho_max * 2 * math.pi / gait.period + gait.rho_rate + 2 * gait.rho_max * blend_rate,
-                gait.cog_shift_reach * blend_rate)
+    speed = max(
+        gait.rho_max * 2 * math.pi / gait.period + gait.rho_rate + 2 * gait.rho_max * blend_rate,
+        gait.cog_shift_reach * blend_rate,
+    )
     r_max = max(gait.rho_max, gait.cog_shift_reach)
     phi = float(g_inverse(r_max / config.module.length))
     dphi_dr = 1.0 / (config.module.length * float(g_prime(phi)))
@@ -192,8 +195,12 @@ def test_scipy_solver_gives_the_same_pressures() -> None:
     through ramps, blends and manoeuvres."""
     fast, oracle = GaitCore(CFG), GaitCore(CFG, phi_solver=phi_oracle)
     s_fast = s_oracle = fast.initial_state()
-    commands = [GaitCommand(0.03, 0.08)] * 60 + [GaitCommand(-0.07, 0.0)] * 40 + [
-        GaitCommand(manoeuvre="correct_right")] * 30 + [GaitCommand(0.0, -0.12, cog_shift="on")] * 80
+    commands = (
+        [GaitCommand(0.03, 0.08)] * 60
+        + [GaitCommand(-0.07, 0.0)] * 40
+        + [GaitCommand(manoeuvre="correct_right")] * 30
+        + [GaitCommand(0.0, -0.12, cog_shift="on")] * 80
+    )
     for command in commands:
         s_fast, out_fast = fast.step(s_fast, command, 0.013)
         s_oracle, out_oracle = oracle.step(s_oracle, command, 0.013)
@@ -249,8 +256,10 @@ def test_e2_printed_eq9_turns_clockwise_about_z(rho: float, phase: float, beta: 
     x = -rho cos(wt + b), y = rho sin(wt + b), has angular momentum x y' - y x' = -rho^2 w < 0 for every
     beta: clockwise. The core's default for Limb3 (sense +1) is anti-clockwise."""
     h = 1e-6
-    for form, sign in ((lambda p: tip_circle_as_printed(rho, p, beta), -1.0),
-                       (lambda p: tip_circle(rho, p, CFG.gait.limb3_sense, CFG.gait.limb3_phase), 1.0)):
+    for form, sign in (
+        (lambda p: tip_circle_as_printed(rho, p, beta), -1.0),
+        (lambda p: tip_circle(rho, p, CFG.gait.limb3_sense, CFG.gait.limb3_phase), 1.0),
+    ):
         (x0, y0), (x1, y1) = form(phase), form(phase + h)
         assert sign * (x0 * (y1 - y0) - y0 * (x1 - x0)) > 0.0
 
@@ -362,7 +371,8 @@ def test_in_place_turns_follow_sec_ivc() -> None:
         for limb in (1, 2, 3):
             assert math.remainder(out_left.theta[limb] - printed_left, 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
             assert math.remainder(out_right.theta[limb] - (printed_right - math.pi), 2 * math.pi) == pytest.approx(
-                0.0, abs=1e-12)
+                0.0, abs=1e-12
+            )
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -508,8 +518,14 @@ def test_cog_shift_moves_the_centre_of_gravity_towards_travel(sy: float, sign: f
     np.testing.assert_allclose(shift[0], (centroid - straight) * CFG.module.mass / CFG.body.total_mass, atol=1e-12)
 
 
-@pytest.mark.parametrize("command", [GaitCommand(0.0, 0.12, cog_shift="off"), GaitCommand(0.1, 0.0, cog_shift="on"),
-                                     GaitCommand(manoeuvre="lift", cog_shift="on")])
+@pytest.mark.parametrize(
+    "command",
+    [
+        GaitCommand(0.0, 0.12, cog_shift="off"),
+        GaitCommand(0.1, 0.0, cog_shift="on"),
+        GaitCommand(manoeuvre="lift", cog_shift="on"),
+    ],
+)
 def test_no_cog_shift_when_off_or_not_crawling(command: GaitCommand) -> None:
     _, out = settle(GaitCore(CFG), command)
     assert out.cog_shift == 0.0 and out.pressures[:3] == (0.5, 0.5, 0.5)
@@ -575,13 +591,18 @@ def test_remapped_gait_is_the_role_gait_moved_to_the_physical_limbs(index: int) 
     orientation = ORIENTATIONS[index]
     base_core, core = GaitCore(CFG), GaitCore(CFG)
     s0, s = base_core.initial_state(), core.initial_state(orientation=index)
-    program = [GaitCommand(0.03, 0.07, cog_shift="on")] * 70 + [GaitCommand(-0.06, 0.0)] * 30 + [
-        GaitCommand(manoeuvre="correct_left", orientation=index)] * 10
+    program = (
+        [GaitCommand(0.03, 0.07, cog_shift="on")] * 70
+        + [GaitCommand(-0.06, 0.0)] * 30
+        + [GaitCommand(manoeuvre="correct_left", orientation=index)] * 10
+    )
     for command in program:
-        s0, base = base_core.step(s0, GaitCommand(command.sigma_x, command.sigma_y, command.cog_shift,
-                                                  command.manoeuvre, 0), 0.01)
-        s, out = core.step(s, GaitCommand(command.sigma_x, command.sigma_y, command.cog_shift, command.manoeuvre,
-                                          index), 0.01)
+        s0, base = base_core.step(
+            s0, GaitCommand(command.sigma_x, command.sigma_y, command.cog_shift, command.manoeuvre, 0), 0.01
+        )
+        s, out = core.step(
+            s, GaitCommand(command.sigma_x, command.sigma_y, command.cog_shift, command.manoeuvre, index), 0.01
+        )
         assert out.roles == orientation.roles
         theta, phi = remap_configuration(orientation, np.array(base.theta), np.array(base.phi))
         np.testing.assert_allclose(out.phi, phi, atol=1e-12)
@@ -690,7 +711,8 @@ def test_phi_of_ratio_edges() -> None:
 @settings(max_examples=300, deadline=None)
 @given(st.floats(0.0, 0.12), st.floats(0.0, 0.12), st.floats(0.1, 0.9))
 def test_bound_ratio_keeps_the_mean_bounds_the_ratio_and_never_grows_the_strong_limb(
-        a: float, b: float, ratio: float) -> None:
+    a: float, b: float, ratio: float
+) -> None:
     r3, r4 = bound_ratio(a, b, ratio)
     assert r3 + r4 == pytest.approx(a + b, abs=1e-15)
     assert min(r3, r4) >= ratio * max(r3, r4) - 1e-15

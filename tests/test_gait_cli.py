@@ -43,8 +43,23 @@ def test_csv_shape_header_and_time(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_rows_are_the_gait_core(capsys: pytest.CaptureFixture[str]) -> None:
     """The CSV is the core stepped at 1/rate from rest, remapped as asked, printed to --digits."""
-    code, table, _ = run(capsys, "--sx", "-0.05", "--sy", "0.1", "--duration", "1", "--rate", "40",
-                         "--orientation", "7", "--cog", "on", "--digits", "9")
+    code, table, _ = run(
+        capsys,
+        "--sx",
+        "-0.05",
+        "--sy",
+        "0.1",
+        "--duration",
+        "1",
+        "--rate",
+        "40",
+        "--orientation",
+        "7",
+        "--cog",
+        "on",
+        "--digits",
+        "9",
+    )
     assert code == 0
     core = GaitCore(DEFAULT_CONFIG)
     command = GaitCommand(-0.05, 0.1, "on", None, 7)

@@ -265,8 +265,9 @@ async def test_live_feed_from_the_simulated_camera_then_the_camera_goes_away(tmp
         link = ZenohLink(ROBOT, "op1", link_settings(port), KeyboardStick(JoystickConfig()))
         app = TetraConsole(link, robot_id=ROBOT)
         async with app.run_test(size=(140, 40)) as pilot:
-            await settle(pilot, lambda: app.camera.images_shown >= 3 and app.maps_drawn >= 3, "images and maps",
-                         timeout=40.0)
+            await settle(
+                pilot, lambda: app.camera.images_shown >= 3 and app.maps_drawn >= 3, "images and maps", timeout=40.0
+            )
             assert app.layout_name == "side"
             frame = app.camera.frame
             assert frame is not None and frame.header.layout_name == "left_rectified"
@@ -289,7 +290,6 @@ async def test_live_feed_from_the_simulated_camera_then_the_camera_goes_away(tmp
             assert edge.vision is not None and edge.vision.status()["running"]
     finally:
         edge.stop()
-
 
 
 async def test_a_forced_graphics_protocol_gets_the_real_pixels_through_textual_image() -> None:

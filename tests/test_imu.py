@@ -26,13 +26,13 @@ def chip(monkeypatch: pytest.MonkeyPatch) -> Iterator[fake_bno055.Chip]:
 
 
 def _bno(**section: object) -> Bno055:
-    return Bno055({"driver": "bno055", "port": "/dev/ttyBNO", **section}, {}, sleep=lambda s: None,
-                  clock=lambda: 12.5)
+    return Bno055({"driver": "bno055", "port": "/dev/ttyBNO", **section}, {}, sleep=lambda s: None, clock=lambda: 12.5)
 
 
 @pytest.mark.parametrize("bus", ["uart", "i2c"])
-def test_bno055_configures_the_chip_and_reads_orientation_rate_and_force_in_si(chip: fake_bno055.Chip,
-                                                                              bus: str) -> None:
+def test_bno055_configures_the_chip_and_reads_orientation_rate_and_force_in_si(
+    chip: fake_bno055.Chip, bus: str
+) -> None:
     imu = _bno(bus=bus, placement=3)
     with imu:
         # CONFIG mode first, units m/s^2 and rad/s, placement P3's remap, then the fusion mode (IMU)
@@ -70,8 +70,9 @@ def test_bno055_retries_a_busy_chip_and_reports_a_dead_one(chip: fake_bno055.Chi
     assert chip.transactions - before == 5 and imu.errors == 1
 
 
-def test_bno055_refuses_another_chip_a_missing_port_and_missing_libraries(chip: fake_bno055.Chip,
-                                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+def test_bno055_refuses_another_chip_a_missing_port_and_missing_libraries(
+    chip: fake_bno055.Chip, monkeypatch: pytest.MonkeyPatch
+) -> None:
     chip.registers[0x00] = 0x55
     with pytest.raises(ImuError, match="chip id 0x55"):
         _bno().connect()
@@ -91,10 +92,16 @@ def test_bno055_no_orientation_yet_is_an_error_not_a_zero_rotation(chip: fake_bn
         imu.read()
 
 
-@pytest.mark.parametrize(("section", "match"), [
-    ({"bus": "spi"}, "imu.bus"), ({"mode": "compass"}, "imu.mode"), ({"placement": 8}, "imu.placement"),
-    ({"address": 0x100}, "imu.address"), ({"baud": 9600}, "unknown key 'imu.baud'"),
-])
+@pytest.mark.parametrize(
+    ("section", "match"),
+    [
+        ({"bus": "spi"}, "imu.bus"),
+        ({"mode": "compass"}, "imu.mode"),
+        ({"placement": 8}, "imu.placement"),
+        ({"address": 0x100}, "imu.address"),
+        ({"baud": 9600}, "unknown key 'imu.baud'"),
+    ],
+)
 def test_bno055_bad_configuration_names_the_key(section: dict[str, object], match: str) -> None:
     with pytest.raises((ImuError, ConfigError), match=match):
         _bno(**section)
@@ -176,6 +183,7 @@ def test_reader_thread_starts_and_stops() -> None:
     reader.start()
     try:
         from tests.support import wait_until
+
         wait_until(lambda: reader.latest() is not None, timeout=5.0)
     finally:
         reader.stop()

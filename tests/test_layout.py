@@ -40,8 +40,12 @@ def _under(module: str, package: str) -> bool:
 
 def forbidden_imports(package_dir: Path, forbidden: tuple[str, ...]) -> list[str]:
     """``file imports module`` for every import of a ``forbidden`` package by a module under ``package_dir``."""
-    return [f"{f.relative_to(package_dir.parent)} imports {m}" for f in sorted(package_dir.rglob("*.py"))
-            for m in sorted(imports_of(f)) if any(_under(m, p) for p in forbidden)]
+    return [
+        f"{f.relative_to(package_dir.parent)} imports {m}"
+        for f in sorted(package_dir.rglob("*.py"))
+        for m in sorted(imports_of(f))
+        if any(_under(m, p) for p in forbidden)
+    ]
 
 
 @pytest.mark.parametrize("package", sorted(NEVER))
@@ -59,9 +63,13 @@ def test_the_check_sees_lazy_and_type_checking_imports(tmp_path: Path) -> None:
     (package / "m.py").write_text(
         "from typing import TYPE_CHECKING\nimport common.keys\n"
         "if TYPE_CHECKING:\n    from robot_edge.transport import EdgeTransport\n"
-        "def f():\n    from robot_edge import recording\n")
+        "def f():\n    from robot_edge import recording\n"
+    )
     assert forbidden_imports(package, NEVER["console"]) == [
-        "console/m.py imports robot_edge", "console/m.py imports robot_edge.recording",
-        "console/m.py imports robot_edge.transport", "console/m.py imports robot_edge.transport.EdgeTransport"]
+        "console/m.py imports robot_edge",
+        "console/m.py imports robot_edge.recording",
+        "console/m.py imports robot_edge.transport",
+        "console/m.py imports robot_edge.transport.EdgeTransport",
+    ]
     (package / "m.py").write_text("import common.keys\nfrom recording import Recorder\n")
     assert forbidden_imports(package, NEVER["console"]) == []

@@ -338,8 +338,7 @@ def test_nearest_edge_normal_points_over_the_edge_the_margin_measures() -> None:
     assert side[1] > 0.0 and side[0] > 0.0 and np.linalg.norm(side) == pytest.approx(1.0, abs=1e-15)
     # moving the point against the normal by d raises the margin by d while that edge stays the nearest
     m0 = float(stability_margin((0.0, 0.08), triangle))
-    assert float(stability_margin(np.array((0.0, 0.08)) - 0.01 * side, triangle)) == pytest.approx(m0 + 0.01,
-                                                                                                    abs=1e-15)
+    assert float(stability_margin(np.array((0.0, 0.08)) - 0.01 * side, triangle)) == pytest.approx(m0 + 0.01, abs=1e-15)
     with pytest.raises(ValueError, match="outside"):
         nearest_edge_normal((1.0, 0.0), triangle)
     with pytest.raises(ValueError, match=">= 3"):

@@ -226,7 +226,8 @@ def test_eq4_centre_line_has_arc_length_l_xi_and_constant_curvature() -> None:
         speed = np.linalg.norm(step, axis=-1)
         np.testing.assert_allclose(speed / (2 * h), L, rtol=1e-9)
         second = (
-            centre_line_point(0.7, phi, mid + 1e-4, L) - 2 * centre_line_point(0.7, phi, mid, L)
+            centre_line_point(0.7, phi, mid + 1e-4, L)
+            - 2 * centre_line_point(0.7, phi, mid, L)
             + centre_line_point(0.7, phi, mid - 1e-4, L)
         ) / 1e-8
         np.testing.assert_allclose(np.linalg.norm(second, axis=-1), L * phi, rtol=0, atol=1e-6)

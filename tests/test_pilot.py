@@ -275,8 +275,9 @@ def test_the_pilot_takes_the_lease_and_an_operator_takes_it_back_with_one_reques
     # The pilot must see the operator's intents: here it connects to the operator's session too (peers in
     # peer-to-peer mode do not forward each other's samples; a router or a LAN with scouting does it in use).
     console_port = free_port()
-    settings = ConsoleZenohSettings(mode="peer", connect=(f"tcp/127.0.0.1:{edge_port}",),
-                                    listen=(f"tcp/127.0.0.1:{console_port}",), link_lease=1.0)
+    settings = ConsoleZenohSettings(
+        mode="peer", connect=(f"tcp/127.0.0.1:{edge_port}",), listen=(f"tcp/127.0.0.1:{console_port}",), link_lease=1.0
+    )
     from console.controls import OperatorControls
 
     operator = ZenohLink(ROBOT, "op1", settings, Idle(), controls=OperatorControls(want_control=False))

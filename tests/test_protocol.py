@@ -60,12 +60,19 @@ def test_intent_round_trip(intent: Intent) -> None:
 
 
 def test_optional_fields_take_documented_defaults() -> None:
-    payload = msgpack.packb({"schema": p.SCHEMA_VERSION, "seq": 0, "sent": 0.0, "console": "c", "epoch": 0,
-                             "sigma_x": 0, "sigma_y": 0.05})
+    payload = msgpack.packb(
+        {"schema": p.SCHEMA_VERSION, "seq": 0, "sent": 0.0, "console": "c", "epoch": 0, "sigma_x": 0, "sigma_y": 0.05}
+    )
     intent = p.decode_intent(payload)
     assert intent == Intent(seq=0, sent=0.0, console_id="c", epoch=0, sigma_x=0.0, sigma_y=0.05)
     assert (intent.estop, intent.reset, intent.cog_shift, intent.orientation, intent.manoeuvre, intent.control) == (
-        False, False, "auto", 0, None, "keep")
+        False,
+        False,
+        "auto",
+        0,
+        None,
+        "keep",
+    )
 
 
 @pytest.mark.parametrize(
@@ -135,7 +142,11 @@ def test_error_message_names_the_field() -> None:
 
 
 json_like = st.recursive(
-    st.none() | st.booleans() | st.integers(-(2**63), 2**64 - 1) | st.floats() | st.text(max_size=20)
+    st.none()
+    | st.booleans()
+    | st.integers(-(2**63), 2**64 - 1)
+    | st.floats()
+    | st.text(max_size=20)
     | st.binary(max_size=20),
     lambda children: st.lists(children, max_size=5) | st.dictionaries(st.text(max_size=12), children, max_size=6),
     max_leaves=20,
@@ -180,18 +191,42 @@ def test_fuzz_bit_flips_of_a_valid_intent(noise: bytes, where: int) -> None:
 
 def full_state(**changes: object) -> p.RobotState:
     state = p.RobotState(
-        robot_id="tetra1", seq=3, time=12.5, pressures=tuple(0.5 + 0.1 * i for i in range(12)),
-        gait=p.GaitStatus(mode="forward", rho3=0.1, rho4=0.08, phase=0.25, cog_shift=0.5, orientation=4,
-                          roles=(2, 1, 4, 3)),
+        robot_id="tetra1",
+        seq=3,
+        time=12.5,
+        pressures=tuple(0.5 + 0.1 * i for i in range(12)),
+        gait=p.GaitStatus(
+            mode="forward", rho3=0.1, rho4=0.08, phase=0.25, cog_shift=0.5, orientation=4, roles=(2, 1, 4, 3)
+        ),
         pose=p.PoseStatus(top_limb=2, suggested_orientation=4),
-        safety=p.SafetyStatus(state="running", watchdog_tripped=False, intent_age=0.01, watchdog_timeout=0.3,
-                              estop_latched=False, estop_source=None, lease_holder="op1", notice="hello"),
+        safety=p.SafetyStatus(
+            state="running",
+            watchdog_tripped=False,
+            intent_age=0.01,
+            watchdog_timeout=0.3,
+            estop_latched=False,
+            estop_source=None,
+            lease_holder="op1",
+            notice="hello",
+        ),
         intent=p.IntentEcho(seq=99, epoch=7, sent=1234.5, console_id="op1"),
         rejected={"stale": 2, "not_holder": 5},
-        loop=p.LoopStats(rate=500.0, ticks=10, window=9, period_mean=0.002, jitter_p50=1e-5, jitter_p99=2e-4,
-                         jitter_max=5e-4, work_p99=1e-4, overruns=1),
-        devices=p.DeviceStatus(regulator="nidaqmx", camera={"driver": "opencv", "frames": 10, "frame_age": 0.01},
-                               vision={"fps": 30.0, "last_error": None, "ok": True}),
+        loop=p.LoopStats(
+            rate=500.0,
+            ticks=10,
+            window=9,
+            period_mean=0.002,
+            jitter_p50=1e-5,
+            jitter_p99=2e-4,
+            jitter_max=5e-4,
+            work_p99=1e-4,
+            overruns=1,
+        ),
+        devices=p.DeviceStatus(
+            regulator="nidaqmx",
+            camera={"driver": "opencv", "frames": 10, "frame_age": 0.01},
+            vision={"fps": 30.0, "last_error": None, "ok": True},
+        ),
         errors=("one", "two"),
     )
     return p.RobotState(**{**{f: getattr(state, f) for f in state.__dataclass_fields__}, **changes})
@@ -231,8 +266,17 @@ def test_state_validation(changes: dict[str, object], reason: Reason | None) -> 
 
 
 def test_replies_round_trip() -> None:
-    info = p.InfoReply(robot_id="r1", software="0.1.0", schema=1, regulator="lag", camera=None, control_rate=100.0,
-                       state_rate=20.0, watchdog=0.3, sigma_max=0.12)
+    info = p.InfoReply(
+        robot_id="r1",
+        software="0.1.0",
+        schema=1,
+        regulator="lag",
+        camera=None,
+        control_rate=100.0,
+        state_rate=20.0,
+        watchdog=0.3,
+        sigma_max=0.12,
+    )
     assert p.decode_info(p.encode_info(info)) == info
     robot = RobotConfig().to_mapping()
     reply = p.decode_config(p.encode_config(p.ConfigReply(robot_id="r1", robot=robot, edge={"watchdog": 0.3})))
@@ -301,10 +345,15 @@ def test_intent_carries_the_controllers_the_operator_allows(controllers: tuple[s
     assert p.decode_intent(p.encode_intent(intent)).controllers == controllers
 
 
-@pytest.mark.parametrize(("value", "reason"), [
-    (["roll", "yaw_rate"], p.Reason.RANGE), (["yaw"], p.Reason.RANGE), ("roll", p.Reason.TYPE),
-    (["roll", "roll"], p.Reason.RANGE),
-])
+@pytest.mark.parametrize(
+    ("value", "reason"),
+    [
+        (["roll", "yaw_rate"], p.Reason.RANGE),
+        (["yaw"], p.Reason.RANGE),
+        ("roll", p.Reason.TYPE),
+        (["roll", "roll"], p.Reason.RANGE),
+    ],
+)
 def test_intent_controllers_must_be_an_ordered_subset(value: object, reason: p.Reason) -> None:
     wire = {**p.intent_to_dict(Intent(seq=1, sent=0.0, console_id="op1", epoch=0)), "controllers": value}
     with pytest.raises(p.ProtocolError) as exc:

@@ -94,8 +94,9 @@ def test_zenoh_session_is_recorded_completely_and_in_order(tmp_path: Path, zenoh
     assert encodings[keys.state(ROBOT)]  # the Zenoh encoding travels with the channel
 
 
-def test_recorder_started_before_the_robot_asks_for_its_info_when_it_appears(tmp_path: Path,
-                                                                               zenoh_pair: tuple[Any, Any]) -> None:
+def test_recorder_started_before_the_robot_asks_for_its_info_when_it_appears(
+    tmp_path: Path, zenoh_pair: tuple[Any, Any]
+) -> None:
     edge, recorder_session = zenoh_pair
     path = tmp_path / "early.mcap"
     recorder = Recorder(path, ROBOT, flush_interval=0.05).start(recorder_session)
@@ -158,8 +159,9 @@ def test_writer_steps_aside_when_a_control_tick_is_due(tmp_path: Path) -> None:
     status = recorder.close()
     assert status["error"] is None and status["written"] == len(messages) + 20
     recorded, summary = read_all(tmp_path / "aside.mcap")
-    assert summary.complete and [m.payload() for m in recorded if m.on_wire][:len(messages)] == [
-        p for _, _, p in messages]
+    assert summary.complete and [m.payload() for m in recorded if m.on_wire][: len(messages)] == [
+        p for _, _, p in messages
+    ]
 
 
 def test_recorder_moves_to_a_new_session_and_keeps_one_file(tmp_path: Path) -> None:
@@ -175,14 +177,20 @@ def test_recorder_moves_to_a_new_session_and_keeps_one_file(tmp_path: Path) -> N
                 recorder.start(session)
                 key = f"{keys.robot_prefix(ROBOT)}/round{round_}"
                 before = recorder.counters.received
-                assert wait_for(lambda key=key, before=before: (publisher.put(key, msgpack.packb({"r": 1})),
-                                                                recorder.counters.received > before)[1])
+                assert wait_for(
+                    lambda key=key, before=before: (
+                        publisher.put(key, msgpack.packb({"r": 1})),
+                        recorder.counters.received > before,
+                    )[1]
+                )
         status = recorder.close()
     assert status["error"] is None
     recorded, summary = read_all(path)
     assert summary.complete
-    assert {m.key for m in recorded if m.on_wire} == {f"{keys.robot_prefix(ROBOT)}/round0",
-                                                     f"{keys.robot_prefix(ROBOT)}/round1"}
+    assert {m.key for m in recorded if m.on_wire} == {
+        f"{keys.robot_prefix(ROBOT)}/round0",
+        f"{keys.robot_prefix(ROBOT)}/round1",
+    }
 
 
 def test_standard_mcap_reader_opens_the_file_with_schemas(tmp_path: Path) -> None:
@@ -198,8 +206,13 @@ def test_standard_mcap_reader_opens_the_file_with_schemas(tmp_path: Path) -> Non
         n_maps = sum(1 for _, k, _ in messages if k == keys.disparity(ROBOT))
         assert summary.statistics.message_count == len(messages) + n_maps  # a header record per map
         topics = {c.topic for c in summary.channels.values()}
-        assert topics == {keys.intent(ROBOT, "op"), keys.state(ROBOT), keys.disparity(ROBOT), keys.sim_pose(ROBOT),
-                          keys.disparity(ROBOT) + "#header"}
+        assert topics == {
+            keys.intent(ROBOT, "op"),
+            keys.state(ROBOT),
+            keys.disparity(ROBOT),
+            keys.sim_pose(ROBOT),
+            keys.disparity(ROBOT) + "#header",
+        }
         for channel in summary.channels.values():
             if channel.topic == keys.disparity(ROBOT):
                 assert channel.message_encoding == MAP_ENCODING and channel.schema_id == 0
@@ -238,8 +251,12 @@ def test_recorded_json_conforms_to_the_channel_schemas(tmp_path: Path) -> None:
     path = tmp_path / "run.mcap"
     record_directly(path, session_messages(seconds=0.5))
     schemas = {name: json.loads(data) for name, data in json_schemas().items()}
-    by_kind = {"intent": "tetra.Intent", "state": "tetra.RobotState", "map_header": "tetra.MapHeader",
-               "sim_pose": "tetra.SimPose"}
+    by_kind = {
+        "intent": "tetra.Intent",
+        "state": "tetra.RobotState",
+        "map_header": "tetra.MapHeader",
+        "sim_pose": "tetra.SimPose",
+    }
     recorded, _ = read_all(path)
     assert {m.kind for m in recorded} == {*by_kind, KIND_MAP}
     for m in recorded:
@@ -282,10 +299,18 @@ def test_map_header_is_decoded_and_payload_kept_exactly(tmp_path: Path) -> None:
     assert restore_payload(kind, data) == broken
 
 
-@pytest.mark.parametrize("payload", [b"", b"\xc1", msgpack.packb([1, 2]), msgpack.packb({"schema": 99}),
-                                     msgpack.packb({"schema": 1, "seq": float("nan")}),
-                                     msgpack.packb({"b": b"\x00bytes"}, use_bin_type=True),
-                                     msgpack.packb({"x": 1.5}, use_single_float=True)])
+@pytest.mark.parametrize(
+    "payload",
+    [
+        b"",
+        b"\xc1",
+        msgpack.packb([1, 2]),
+        msgpack.packb({"schema": 99}),
+        msgpack.packb({"schema": 1, "seq": float("nan")}),
+        msgpack.packb({"b": b"\x00bytes"}, use_bin_type=True),
+        msgpack.packb({"x": 1.5}, use_single_float=True),
+    ],
+)
 def test_malformed_or_inexact_messages_are_kept_byte_for_byte(payload: bytes) -> None:
     for kind in ("state", "intent", "msgpack"):
         [(written, data)] = convert(kind, payload)
@@ -297,8 +322,17 @@ def test_malformed_or_inexact_messages_are_kept_byte_for_byte(payload: bytes) ->
 
 def test_json_safe_maps_are_kept_as_json_and_restore_exactly() -> None:
     """Floats in every notation, extreme integers, nesting and unicode stay readable JSON (not raw)."""
-    obj = {"tiny": 1e-5, "third": 1 / 3, "neg_zero": -0.0, "big": 1.7976931348623157e308, "sub": 5e-324,
-           "u64": 2**64 - 1, "i64": -(2**63), "nested": [{"a": [0.1, None, True]}, "\u00e9\u6f22"], "empty": {}}
+    obj = {
+        "tiny": 1e-5,
+        "third": 1 / 3,
+        "neg_zero": -0.0,
+        "big": 1.7976931348623157e308,
+        "sub": 5e-324,
+        "u64": 2**64 - 1,
+        "i64": -(2**63),
+        "nested": [{"a": [0.1, None, True]}, "\u00e9\u6f22"],
+        "empty": {},
+    }
     payload = msgpack.packb(obj, use_bin_type=True)
     [(written, data)] = convert("msgpack", payload)
     assert written == "msgpack"
@@ -311,8 +345,13 @@ def test_states_of_the_wrong_shape_go_to_the_raw_channel() -> None:
     [(kind, data)] = convert(KIND_STATE, good)
     assert kind == KIND_STATE and json.loads(data) == msgpack.unpackb(good)
     obj = msgpack.unpackb(good)
-    for broken in ({**obj, "extra": 1}, {k: v for k, v in obj.items() if k != "loop"}, {**obj, "gait": []},
-                   {**obj, "pressures": [0.5] * 11}, {**obj, "schema": 99}):
+    for broken in (
+        {**obj, "extra": 1},
+        {k: v for k, v in obj.items() if k != "loop"},
+        {**obj, "gait": []},
+        {**obj, "pressures": [0.5] * 11},
+        {**obj, "schema": 99},
+    ):
         payload = msgpack.packb(broken, use_bin_type=True)
         [(kind, data)] = convert(KIND_STATE, payload)
         assert kind == KIND_RAW and json.loads(data)["reason"] == "shape"
@@ -528,8 +567,9 @@ def test_record_cli_records_until_duration(tmp_path: Path) -> None:
     thread = threading.Thread(target=publish)
     thread.start()
     try:
-        rc = main(["--robot", ROBOT, "-o", str(path), "--duration", "1.5", "--listen", endpoint,
-                   "--no-multicast", "-q"])
+        rc = main(
+            ["--robot", ROBOT, "-o", str(path), "--duration", "1.5", "--listen", endpoint, "--no-multicast", "-q"]
+        )
     finally:
         stop.set()
         thread.join()
@@ -551,12 +591,14 @@ def test_a_real_edge_driven_over_loopback_is_recorded_through_the_record_hook(tm
 
     robot = "edgerec"
     port = free_port()
-    config = EdgeConfig.from_mapping({
-        "robot_id": robot,
-        "edge": {"control_rate": 100.0, "state_rate": 50.0, "watchdog": 0.3},
-        "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "multicast_scouting": False, "gossip_scouting": False},
-        "regulator": {"driver": "lag", "tau": 0.0},
-    })
+    config = EdgeConfig.from_mapping(
+        {
+            "robot_id": robot,
+            "edge": {"control_rate": 100.0, "state_rate": 50.0, "watchdog": 0.3},
+            "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "multicast_scouting": False, "gossip_scouting": False},
+            "regulator": {"driver": "lag", "tau": 0.0},
+        }
+    )
     path = tmp_path / "edge.mcap"
     service = EdgeService(config)
     service.start()
@@ -574,8 +616,9 @@ def test_a_real_edge_driven_over_loopback_is_recorded_through_the_record_hook(tm
 
             def send(**fields: Any) -> None:
                 nonlocal seq
-                payload = protocol.encode_intent(protocol.Intent(seq=seq, sent=time.time(), console_id="op", epoch=9,
-                                                                 **fields))
+                payload = protocol.encode_intent(
+                    protocol.Intent(seq=seq, sent=time.time(), console_id="op", epoch=9, **fields)
+                )
                 pub.put(payload)
                 sent.append(payload)
                 seq += 1
@@ -597,7 +640,7 @@ def test_a_real_edge_driven_over_loopback_is_recorded_through_the_record_hook(tm
     assert summary.complete
     assert "tetra.info" in summary.metadata and "tetra.config" in summary.metadata  # asked from the edge
     intents = [m.payload() for m in recorded if m.kind == "intent"]
-    assert intents[-(len(sent) - first):] == sent[first:]
+    assert intents[-(len(sent) - first) :] == sent[first:]
     recorded_states = [m.payload() for m in recorded if m.kind == KIND_STATE]
     # Every state the console received (it subscribed after the recorder started) is in the recording, in
     # the same order. (The edge publishes the newest state only, so its seq numbers may skip.)
@@ -613,11 +656,19 @@ def test_a_real_edge_driven_over_loopback_is_recorded_through_the_record_hook(tm
 def _msgpack_values() -> Any:
     from hypothesis import strategies as st
 
-    leaf = st.one_of(st.none(), st.booleans(), st.integers(min_value=-(2**63), max_value=2**64 - 1),
-                     st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=20), st.binary(max_size=20))
-    return st.recursive(leaf, lambda inner: st.one_of(st.lists(inner, max_size=4),
-                                                       st.dictionaries(st.text(max_size=8), inner, max_size=4)),
-                        max_leaves=12)
+    leaf = st.one_of(
+        st.none(),
+        st.booleans(),
+        st.integers(min_value=-(2**63), max_value=2**64 - 1),
+        st.floats(allow_nan=True, allow_infinity=True),
+        st.text(max_size=20),
+        st.binary(max_size=20),
+    )
+    return st.recursive(
+        leaf,
+        lambda inner: st.one_of(st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=8), inner, max_size=4)),
+        max_leaves=12,
+    )
 
 
 @pytest.mark.slow
@@ -678,12 +729,21 @@ def test_tetra_edge_record_option_writes_a_complete_file(tmp_path: Path) -> None
     import sys
 
     port = free_port()
-    config = write_loopback_edge_config(tmp_path / "edge.toml", "clirec", port,
-                                        edge={"control_rate": 100.0, "state_rate": 20.0}, regulator={"driver": "lag"})
+    config = write_loopback_edge_config(
+        tmp_path / "edge.toml",
+        "clirec",
+        port,
+        edge={"control_rate": 100.0, "state_rate": 20.0},
+        regulator={"driver": "lag"},
+    )
     path = tmp_path / "edge.mcap"
     root = Path(__file__).resolve().parents[1]
-    proc = subprocess.Popen([sys.executable, "-m", "tetra.cli", "edge", "--config", str(config), "--record", str(path)],
-                            cwd=root, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tetra.cli", "edge", "--config", str(config), "--record", str(path)],
+        cwd=root,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert wait_for(lambda: path.exists() and path.stat().st_size > 2000, timeout=60.0)
     finally:
@@ -710,15 +770,29 @@ def test_tetra_console_record_option_records_its_own_intents_and_the_robot(tmp_p
 
     robot = "conrec"
     port = free_port()
-    config = EdgeConfig.from_mapping({
-        "robot_id": robot, "edge": {"control_rate": 100.0, "state_rate": 20.0},
-        "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "multicast_scouting": False, "gossip_scouting": False},
-        "regulator": {"driver": "lag", "tau": 0.0},
-    })
+    config = EdgeConfig.from_mapping(
+        {
+            "robot_id": robot,
+            "edge": {"control_rate": 100.0, "state_rate": 20.0},
+            "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "multicast_scouting": False, "gossip_scouting": False},
+            "regulator": {"driver": "lag", "tau": 0.0},
+        }
+    )
     path = tmp_path / "console.mcap"
     with EdgeService(config), contextlib.redirect_stdout(_io.StringIO()):
-        rc = console_main(["--robot", robot, "--connect", f"tcp/127.0.0.1:{port}", "--headless",
-                           "--duration", "3", "--record", str(path)])
+        rc = console_main(
+            [
+                "--robot",
+                robot,
+                "--connect",
+                f"tcp/127.0.0.1:{port}",
+                "--headless",
+                "--duration",
+                "3",
+                "--record",
+                str(path),
+            ]
+        )
     assert rc == 0
     recorded, summary = read_all(path)
     assert summary.complete

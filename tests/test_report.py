@@ -128,9 +128,14 @@ def test_command_latency_pairs_each_intent_with_its_first_echo(tmp_path: Path) -
     def intent(seq: int) -> bytes:
         return protocol.encode_intent(protocol.Intent(seq=seq, sent=0.0, console_id="op", epoch=1))
 
-    timeline = [(0.000, keys.intent(ROBOT, "op"), intent(0)), (0.010, keys.state(ROBOT), state(0, None)),
-                (0.025, keys.state(ROBOT), state(1, 0)), (0.030, keys.intent(ROBOT, "op"), intent(1)),
-                (0.045, keys.state(ROBOT), state(2, 0)), (0.070, keys.state(ROBOT), state(3, 1))]
+    timeline = [
+        (0.000, keys.intent(ROBOT, "op"), intent(0)),
+        (0.010, keys.state(ROBOT), state(0, None)),
+        (0.025, keys.state(ROBOT), state(1, 0)),
+        (0.030, keys.intent(ROBOT, "op"), intent(1)),
+        (0.045, keys.state(ROBOT), state(2, 0)),
+        (0.070, keys.state(ROBOT), state(3, 1)),
+    ]
     record_timed(path, timeline)
     run = load_run(path)
     assert run.echo_latency == pytest.approx([0.025, 0.040], abs=1e-9)
@@ -153,8 +158,11 @@ def test_pose_fields_in_every_form_give_the_same_heading_and_top_limb() -> None:
 
 def test_malformed_messages_are_counted_not_fatal(tmp_path: Path) -> None:
     path = tmp_path / "bad.mcap"
-    timeline = [(0.0, keys.state(ROBOT), b"\xc1garbage"), (0.1, keys.sim_pose(ROBOT), msgpack.packb({"x": "?"})),
-                (0.2, keys.intent(ROBOT, "op"), msgpack.packb({"schema": 1}))]
+    timeline = [
+        (0.0, keys.state(ROBOT), b"\xc1garbage"),
+        (0.1, keys.sim_pose(ROBOT), msgpack.packb({"x": "?"})),
+        (0.2, keys.intent(ROBOT, "op"), msgpack.packb({"schema": 1})),
+    ]
     record_timed(path, timeline)
     run = load_run(path)
     rows = dict(summary_figures(run))
@@ -166,8 +174,14 @@ def test_a_well_shaped_state_with_bad_values_is_counted_not_fatal(tmp_path: Path
     obj = msgpack.unpackb(good)
     obj["gait"] = {"mode": "forward"}  # shape is right (a map), content is not
     path = tmp_path / "bad_state.mcap"
-    record_timed(path, [(0.0, keys.state(ROBOT), good), (0.01, keys.state(ROBOT), msgpack.packb(obj)),
-                        (0.02, keys.state(ROBOT), good)])
+    record_timed(
+        path,
+        [
+            (0.0, keys.state(ROBOT), good),
+            (0.01, keys.state(ROBOT), msgpack.packb(obj)),
+            (0.02, keys.state(ROBOT), good),
+        ],
+    )
     run = load_run(path)
     assert len(run.st_t) == len(run.pressures) == len(run.mode) == 2 and run.unreadable == 1
     assert dict(summary_figures(run))["malformed messages"] == "1"
@@ -181,8 +195,9 @@ def test_cli_refuses_a_missing_file(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("content", [b"", b"this is not an MCAP file\n" * 20], ids=["empty", "not-mcap"])
-def test_report_refuses_a_file_that_is_not_a_recording(tmp_path: Path, content: bytes,
-                                                       capsys: pytest.CaptureFixture[str]) -> None:
+def test_report_refuses_a_file_that_is_not_a_recording(
+    tmp_path: Path, content: bytes, capsys: pytest.CaptureFixture[str]
+) -> None:
     path = tmp_path / "run.mcap"
     path.write_bytes(content)
     out = tmp_path / "report"
@@ -203,8 +218,14 @@ def test_a_file_missing_its_last_byte_says_what_happened(recording: Path, tmp_pa
     assert "cut off" in text and "incomplete record" in text and "unpack" not in text
 
 
-def drive(t_end: float, *, intents: tuple[float, float] | None = None, rest_until: float = 0.0,
-          watchdog: list[tuple[float, bool]] | None = None, pose: Any = None) -> list[tuple[float, str, bytes]]:
+def drive(
+    t_end: float,
+    *,
+    intents: tuple[float, float] | None = None,
+    rest_until: float = 0.0,
+    watchdog: list[tuple[float, bool]] | None = None,
+    pose: Any = None,
+) -> list[tuple[float, str, bytes]]:
     """States at 20 Hz over [0, t_end) (mode rest before ``rest_until``, forward after; the watchdog flag from
     the (time, tripped) steps), intents at 50 Hz over ``intents``, sim poses at 20 Hz from ``pose(t) -> (x, y)``."""
     out: list[tuple[float, str, bytes]] = []
@@ -213,20 +234,43 @@ def drive(t_end: float, *, intents: tuple[float, float] | None = None, rest_unti
         t = i / 20
         tripped = [w for s, w in steps if s <= t][-1]
         state = protocol.RobotState(
-            robot_id=ROBOT, seq=i, time=t, pressures=(0.5,) * 12,
+            robot_id=ROBOT,
+            seq=i,
+            time=t,
+            pressures=(0.5,) * 12,
             gait=protocol.GaitStatus(mode="rest" if t < rest_until else "forward"),
-            safety=protocol.SafetyStatus(state="running", watchdog_tripped=tripped))
+            safety=protocol.SafetyStatus(state="running", watchdog_tripped=tripped),
+        )
         out.append((t, keys.state(ROBOT), protocol.encode_state(state)))
         if pose is not None:
             x, y = pose(t)
-            out.append((t + 0.001, keys.sim_pose(ROBOT), msgpack.packb(
-                {"schema": 1, "time": t, "position": [x, y, 0.1], "rotation": np.eye(3).tolist(),
-                 "quaternion": [1.0, 0.0, 0.0, 0.0], "heading": 0.0, "top_limb": 1})))
+            out.append(
+                (
+                    t + 0.001,
+                    keys.sim_pose(ROBOT),
+                    msgpack.packb(
+                        {
+                            "schema": 1,
+                            "time": t,
+                            "position": [x, y, 0.1],
+                            "rotation": np.eye(3).tolist(),
+                            "quaternion": [1.0, 0.0, 0.0, 0.0],
+                            "heading": 0.0,
+                            "top_limb": 1,
+                        }
+                    ),
+                )
+            )
     if intents is not None:
         t0, t1 = intents
         for i in range(int((t1 - t0) * 50)):
-            out.append((t0 + i / 50 + 0.0005, keys.intent(ROBOT, "op"), protocol.encode_intent(
-                protocol.Intent(seq=i, sent=0.0, console_id="op", epoch=1))))
+            out.append(
+                (
+                    t0 + i / 50 + 0.0005,
+                    keys.intent(ROBOT, "op"),
+                    protocol.encode_intent(protocol.Intent(seq=i, sent=0.0, console_id="op", epoch=1)),
+                )
+            )
     return sorted(out, key=lambda item: item[0])
 
 

@@ -28,14 +28,15 @@ from tests.support import free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 DEPLOY = ROOT / "deploy" / "zenoh"
-PASSWORDS = {"tetra1": "robot-example-password", "op1": "operator-example-password",
-             "viewer1": "viewer-example-password"}
+PASSWORDS = {
+    "tetra1": "robot-example-password",
+    "op1": "operator-example-password",
+    "viewer1": "viewer-example-password",
+}
 POLICY = AccessPolicy.load(DEPLOY / "access.example.toml")
 CMD_KEY = "tetra/tetra1/cmd/intent/op1"
 VIEWER_CMD_KEY = "tetra/tetra1/cmd/intent/viewer1"
 STATE_KEY = "tetra/tetra1/state"
-
-
 
 
 def _loopback_only(config: Any) -> None:
@@ -56,8 +57,9 @@ def router_config(name: str, endpoint: str, *, policy: AccessPolicy | None = POL
     return config
 
 
-def client_config(endpoint: str, *, user: str | None = None, password: str | None = None,
-                  tls: dict[str, Any] | None = None) -> Any:
+def client_config(
+    endpoint: str, *, user: str | None = None, password: str | None = None, tls: dict[str, Any] | None = None
+) -> Any:
     config = zenoh.Config()
     config.insert_json5("mode", '"client"')
     config.insert_json5("connect/endpoints", json.dumps([endpoint]))
@@ -114,8 +116,9 @@ def assert_viewer_can_watch(robot: Any, viewer: Any) -> None:
 def usrpwd_router(tmp_path: Path) -> Iterator[str]:
     shutil.copy(DEPLOY / "passwords.example.txt", tmp_path / "passwords.txt")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    config = router_config("router-secure.json5", endpoint,
-                           **{"transport.auth.usrpwd.dictionary_file": str(tmp_path / "passwords.txt")})
+    config = router_config(
+        "router-secure.json5", endpoint, **{"transport.auth.usrpwd.dictionary_file": str(tmp_path / "passwords.txt")}
+    )
     with zenoh.open(config):
         yield endpoint
 
@@ -125,10 +128,12 @@ def test_all_deployed_configs_parse() -> None:
         zenoh.Config.from_file(str(path))  # raises on a syntax or schema error
 
 
-@pytest.mark.parametrize(("user", "password"), [(None, None), ("op1", "wrong-password"),
-                                                ("intruder", "operator-example-password")])
-def test_client_without_valid_credentials_cannot_connect(tmp_path: Path, user: str | None,
-                                                         password: str | None) -> None:
+@pytest.mark.parametrize(
+    ("user", "password"), [(None, None), ("op1", "wrong-password"), ("intruder", "operator-example-password")]
+)
+def test_client_without_valid_credentials_cannot_connect(
+    tmp_path: Path, user: str | None, password: str | None
+) -> None:
     with usrpwd_router(tmp_path) as endpoint, pytest.raises(zenoh.ZError):
         zenoh.open(client_config(endpoint, user=user, password=password)).close()
 
@@ -150,8 +155,9 @@ def dev_certs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     script = ROOT / "deploy" / "tls" / "make-dev-certs.sh"
     good = tmp_path_factory.mktemp("ca-good")
     other = tmp_path_factory.mktemp("ca-other")
-    subprocess.run(["bash", str(script), str(good), "router", "tetra1", "op1", "viewer1"], check=True,
-                   capture_output=True)
+    subprocess.run(
+        ["bash", str(script), str(good), "router", "tetra1", "op1", "viewer1"], check=True, capture_output=True
+    )
     subprocess.run(["bash", str(script), str(other), "op1"], check=True, capture_output=True)
     return good, other
 
@@ -160,22 +166,29 @@ def dev_certs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 def tls_router(certs: Path) -> Iterator[str]:
     endpoint = f"tls/localhost:{free_port()}"
     config = router_config(
-        "router-tls.json5", endpoint, policy=dataclasses.replace(POLICY, match="cert_common_names"),
-        **{"transport.link.tls.root_ca_certificate": str(certs / "ca.pem"),
-           "transport.link.tls.listen_private_key": str(certs / "router.key"),
-           "transport.link.tls.listen_certificate": str(certs / "router.pem")},
+        "router-tls.json5",
+        endpoint,
+        policy=dataclasses.replace(POLICY, match="cert_common_names"),
+        **{
+            "transport.link.tls.root_ca_certificate": str(certs / "ca.pem"),
+            "transport.link.tls.listen_private_key": str(certs / "router.key"),
+            "transport.link.tls.listen_certificate": str(certs / "router.pem"),
+        },
     )
     with zenoh.open(config):
         yield endpoint
 
 
 def tls_client(endpoint: str, ca: Path, identity_dir: Path, name: str) -> Any:
-    return client_config(endpoint, tls={
-        "root_ca_certificate": str(ca / "ca.pem"),
-        "connect_private_key": str(identity_dir / f"{name}.key"),
-        "connect_certificate": str(identity_dir / f"{name}.pem"),
-        "enable_mtls": True,
-    })
+    return client_config(
+        endpoint,
+        tls={
+            "root_ca_certificate": str(ca / "ca.pem"),
+            "connect_private_key": str(identity_dir / f"{name}.key"),
+            "connect_certificate": str(identity_dir / f"{name}.pem"),
+            "enable_mtls": True,
+        },
+    )
 
 
 def test_tls_connects_with_development_certificates_and_filters_by_common_name(

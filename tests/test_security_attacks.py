@@ -40,8 +40,9 @@ from tests.support import free_port, wait_for
 
 pytestmark = pytest.mark.slow
 
-POLICY = AccessPolicy(robots={"r1": "r1", "r2": "r2"}, operators={"op1": ("r1",), "op2": ("r1", "r2")},
-                      viewers={"viewer1": ("r1",)})
+POLICY = AccessPolicy(
+    robots={"r1": "r1", "r2": "r2"}, operators={"op1": ("r1",), "op2": ("r1", "r2")}, viewers={"viewer1": ("r1",)}
+)
 PASSWORDS = {name: f"{name}-secret" for name in ("r1", "r2", "op1", "op2", "viewer1")}
 
 
@@ -71,15 +72,31 @@ class Net:
         self.edges: dict[str, EdgeService] = {}
         for robot in ("r1", "r2"):
             zconf = tmp / f"{robot}.json5"
-            zconf.write_text(json.dumps({"transport": {"auth": {"usrpwd": {"user": robot,
-                                                                          "password": PASSWORDS[robot]}}}}))
-            settings = {"control_rate": 100.0, "state_rate": 50.0, "watchdog": 0.3, "lease_timeout": 1.0,
-                        "max_intent_delay": 0.0, **edge}
-            config = EdgeConfig.from_mapping({
-                "robot_id": robot, "edge": settings, "regulator": {"driver": "lag", "tau": 0.0},
-                "zenoh": {"mode": "client", "connect": [self.endpoint], "config_file": str(zconf),
-                          "multicast_scouting": False, "gossip_scouting": False},
-            })
+            zconf.write_text(
+                json.dumps({"transport": {"auth": {"usrpwd": {"user": robot, "password": PASSWORDS[robot]}}}})
+            )
+            settings = {
+                "control_rate": 100.0,
+                "state_rate": 50.0,
+                "watchdog": 0.3,
+                "lease_timeout": 1.0,
+                "max_intent_delay": 0.0,
+                **edge,
+            }
+            config = EdgeConfig.from_mapping(
+                {
+                    "robot_id": robot,
+                    "edge": settings,
+                    "regulator": {"driver": "lag", "tau": 0.0},
+                    "zenoh": {
+                        "mode": "client",
+                        "connect": [self.endpoint],
+                        "config_file": str(zconf),
+                        "multicast_scouting": False,
+                        "gossip_scouting": False,
+                    },
+                }
+            )
             service = EdgeService(config)
             service.start()
             stack.callback(service.stop)
@@ -126,11 +143,19 @@ class Console:
                 self.foreign += 1
 
     def put(self, *, key_console: str | None = None, robot: str | None = None, **fields: Any) -> None:
-        intent = Intent(seq=fields.pop("seq", self.seq), sent=time.monotonic(),
-                        console_id=fields.pop("console", self.id), epoch=fields.pop("epoch", self.epoch), **fields)
+        intent = Intent(
+            seq=fields.pop("seq", self.seq),
+            sent=time.monotonic(),
+            console_id=fields.pop("console", self.id),
+            epoch=fields.pop("epoch", self.epoch),
+            **fields,
+        )
         self.seq += 1
-        self.session.put(keys.intent(robot or self.robot, key_console or self.id), encode_intent(intent),
-                         encoding="application/msgpack")
+        self.session.put(
+            keys.intent(robot or self.robot, key_console or self.id),
+            encode_intent(intent),
+            encoding="application/msgpack",
+        )
 
     def drive(self, **fields: Any) -> None:
         """Send ``fields`` at 50 Hz from a thread until :meth:`stop`."""
@@ -169,8 +194,9 @@ def net(tmp_path: Path) -> Iterator[Net]:
 
 def holder_drives(console: Console) -> None:
     console.drive(control="take", sigma_y=0.1)
-    console.wait_state(lambda s: s.safety.lease_holder == console.id and s.safety.state == "running",
-                       f"{console.id} driving")
+    console.wait_state(
+        lambda s: s.safety.lease_holder == console.id and s.safety.state == "running", f"{console.id} driving"
+    )
 
 
 def test_a_second_session_cannot_drive_under_the_holders_id(net: Net) -> None:
@@ -206,8 +232,7 @@ def test_a_viewer_cannot_mask_the_holders_departure_with_a_token_named_like_it(t
         driving = viewer.wait_state(lambda s: s.safety.lease_holder == "op1", "op1 holding the lease")
         op1.stop()
         op1.token.undeclare()  # the holder leaves (as its session closing or dying does)
-        state = viewer.wait_state(lambda s: s.seq > driving.seq and s.safety.lease_holder is None,
-                                  "the lease released")
+        state = viewer.wait_state(lambda s: s.seq > driving.seq and s.safety.lease_holder is None, "the lease released")
         assert "liveliness" in (state.safety.notice or "")
         assert net.loop("r1").watchdog_tripped
 
@@ -218,8 +243,9 @@ def test_a_watchers_estop_latches_but_it_can_neither_drive_nor_reset(net: Net) -
     accepted = net.loop("r1").inbox.accepted
     for _ in range(20):
         viewer.put(control="take", sigma_y=-0.1)  # its intents are denied by the router
-    viewer.session.put(keys.estop("r1", "viewer1"), encode_estop(EStopRequest("viewer1", 1.0)),
-                       encoding="application/msgpack")
+    viewer.session.put(
+        keys.estop("r1", "viewer1"), encode_estop(EStopRequest("viewer1", 1.0)), encoding="application/msgpack"
+    )
     state = op1.wait_state(lambda s: s.safety.estop_latched, "the viewer's e-stop latched")
     assert state.safety.estop_source == "viewer1" and state.safety.lease_holder == "op1"
     loop = net.loop("r1")
@@ -228,8 +254,9 @@ def test_a_watchers_estop_latches_but_it_can_neither_drive_nor_reset(net: Net) -
         viewer.put(reset=True)
     # A barrier instead of a sleep: a second e-stop put by the viewer after its resets, on a key it may use,
     # has reached the edge; the resets, sent before it over the same session and router, had as long.
-    viewer.session.put(keys.estop("r1", "viewer1"), encode_estop(EStopRequest("viewer1", 2.0)),
-                       encoding="application/msgpack")
+    viewer.session.put(
+        keys.estop("r1", "viewer1"), encode_estop(EStopRequest("viewer1", 2.0)), encoding="application/msgpack"
+    )
     assert wait_for(lambda: loop.inbox.estop_requests > requests), "the viewer's second e-stop never arrived"
     assert loop.estop.latched
     # and the router, not the edge, stopped them: none of the viewer's intents reached the edge to be refused
@@ -276,8 +303,11 @@ def test_wildcard_discovery_answers_only_for_robots_the_identity_may_watch(net: 
         session = net.session(identity)
         found: set[str] = set()
         for _ in range(3):  # the robots' queryables may still be propagating
-            found = {decode_info(r.ok.payload.to_bytes()).robot_id
-                     for r in session.get(keys.all_info_queries(), timeout=2.0) if r.ok is not None}
+            found = {
+                decode_info(r.ok.payload.to_bytes()).robot_id
+                for r in session.get(keys.all_info_queries(), timeout=2.0)
+                if r.ok is not None
+            }
             if found:
                 break
         return found

@@ -125,11 +125,13 @@ def test_estop_in_an_out_of_order_intent_latches() -> None:
 
 
 def test_estop_in_an_intent_rejected_for_a_bad_field_latches() -> None:
-    for broken in (wire(estop=True, sigma_y=0.5),  # stick out of range
-                   {k: v for k, v in wire(estop=True).items() if k != "seq"},  # missing field
-                   wire(estop=True, extra=1),  # unknown field
-                   wire(estop=True, schema=1),  # an old client
-                   wire(estop=True, console="x" * 80)):  # an impossible console id
+    for broken in (
+        wire(estop=True, sigma_y=0.5),  # stick out of range
+        {k: v for k, v in wire(estop=True).items() if k != "seq"},  # missing field
+        wire(estop=True, extra=1),  # unknown field
+        wire(estop=True, schema=1),  # an old client
+        wire(estop=True, console="x" * 80),
+    ):  # an impossible console id
         edge = Edge()
         edge.holder_drives("op1")
         assert edge.raw(msgpack.packb(broken), "op1") is not None
@@ -156,8 +158,9 @@ def test_a_map_with_estop_twice_is_undecodable_not_the_last_value() -> None:
     body = wire()
     del body["estop"]
     items = [*body.items(), ("estop", True), ("estop", False)]
-    payload = bytes([0xDE]) + len(items).to_bytes(2, "big") + b"".join(
-        msgpack.packb(k) + msgpack.packb(v) for k, v in items)
+    payload = (
+        bytes([0xDE]) + len(items).to_bytes(2, "big") + b"".join(msgpack.packb(k) + msgpack.packb(v) for k, v in items)
+    )
     assert msgpack.unpackb(payload)["estop"] is False  # what a plain decoder makes of it: no e-stop
     edge = Edge()
     assert edge.raw(payload, "op1") == Reason.UNDECODABLE
@@ -166,8 +169,13 @@ def test_a_map_with_estop_twice_is_undecodable_not_the_last_value() -> None:
 
 
 def test_estop_key_latches_whatever_the_payload() -> None:
-    for payload in (encode_estop(EStopRequest("viewer1", 1.0)), b"", b"\xc1garbage",
-                    msgpack.packb({"schema": 1}), encode_estop(EStopRequest("someone-else", 1.0))):
+    for payload in (
+        encode_estop(EStopRequest("viewer1", 1.0)),
+        b"",
+        b"\xc1garbage",
+        msgpack.packb({"schema": 1}),
+        encode_estop(EStopRequest("someone-else", 1.0)),
+    ):
         edge = Edge()
         edge.holder_drives("op1")
         edge.inbox.offer_estop(payload, edge.t, "viewer1")

@@ -67,8 +67,9 @@ def lan() -> Iterator[tuple[str, str, str]]:
 
 
 def in_ns(ns: str, *args: str, cwd: Path | None = None) -> subprocess.Popen[str]:
-    return subprocess.Popen(["ip", "netns", "exec", ns, *args], cwd=cwd, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(
+        ["ip", "netns", "exec", ns, *args], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
 
 
 ATTACKER = textwrap.dedent("""
@@ -115,22 +116,48 @@ OPERATOR = textwrap.dedent("""
 """)
 
 
-def test_from_the_lab_network_only_the_generated_credentials_get_in(lan: tuple[str, str, str],
-                                                                     tmp_path: Path) -> None:
+def test_from_the_lab_network_only_the_generated_credentials_get_in(lan: tuple[str, str, str], tmp_path: Path) -> None:
     robot_ns, lab_ns, address = lan
     port = free_port()
     stage = tmp_path / "stage"
-    subprocess.run(["bash", str(ROOT / "deploy/install.sh"), "--destdir", str(stage), "--no-venv",
-                    "--robot-id", "lan1", "--router-host", address, "--port", str(port)],
-                   check=True, capture_output=True, text=True)
+    subprocess.run(
+        [
+            "bash",
+            str(ROOT / "deploy/install.sh"),
+            "--destdir",
+            str(stage),
+            "--no-venv",
+            "--robot-id",
+            "lan1",
+            "--router-host",
+            address,
+            "--port",
+            str(port),
+        ],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     conf = stage / "etc/tetra-teleop"
     robot_toml = conf / "robot.toml"
     # no DAQ and no camera on this machine: the lag model instead, nothing else changed
     text = robot_toml.read_text()
     robot_toml.write_text(text[: text.index("[regulator]")] + '[regulator]\ndriver = "lag"\n')
     python = sys.executable
-    procs = [in_ns(robot_ns, python, "-m", "tetra", "router", "--config", "zenoh/router.json5", "--policy",
-                   "access.toml", cwd=conf)]
+    procs = [
+        in_ns(
+            robot_ns,
+            python,
+            "-m",
+            "tetra",
+            "router",
+            "--config",
+            "zenoh/router.json5",
+            "--policy",
+            "access.toml",
+            cwd=conf,
+        )
+    ]
     try:
         time.sleep(1.0)
         procs.append(in_ns(robot_ns, python, "-m", "tetra", "edge", "--config", str(robot_toml), cwd=ROOT))
@@ -139,8 +166,9 @@ def test_from_the_lab_network_only_the_generated_credentials_get_in(lan: tuple[s
         out, _ = attacker.communicate(timeout=60)
         result = json.loads(out.strip().splitlines()[-1])
         assert result["states"] == 0, result  # nothing published reached it
-        operator = in_ns(lab_ns, python, "-c", OPERATOR, str(conf / "consoles/op1/zenoh.json5"), "lan1", "op1",
-                         cwd=ROOT)
+        operator = in_ns(
+            lab_ns, python, "-c", OPERATOR, str(conf / "consoles/op1/zenoh.json5"), "lan1", "op1", cwd=ROOT
+        )
         out, _ = operator.communicate(timeout=90)
         assert json.loads(out.strip().splitlines()[-1]) == {"holder": "op1", "state": "running"}, out
     finally:

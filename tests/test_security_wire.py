@@ -69,11 +69,14 @@ def test_a_console_clock_that_steps_forward_for_good_is_followed() -> None:
 @pytest.fixture
 def edge() -> Iterator[tuple[EdgeService, int]]:
     port = free_port()
-    config = EdgeConfig.from_mapping({
-        "robot_id": ROBOT, "regulator": {"driver": "lag", "tau": 0.0},
-        "edge": {"control_rate": 100.0, "state_rate": 50.0, "max_intent_delay": 0.0},
-        "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "multicast_scouting": False, "gossip_scouting": False},
-    })
+    config = EdgeConfig.from_mapping(
+        {
+            "robot_id": ROBOT,
+            "regulator": {"driver": "lag", "tau": 0.0},
+            "edge": {"control_rate": 100.0, "state_rate": 50.0, "max_intent_delay": 0.0},
+            "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "multicast_scouting": False, "gossip_scouting": False},
+        }
+    )
     service = EdgeService(config)
     service.start()
     try:
@@ -117,8 +120,11 @@ def test_a_wildcard_info_query_is_answered(edge: tuple[EdgeService, int]) -> Non
         found: list[str] = []
 
         def ask() -> bool:
-            found[:] = [decode_info(r.ok.payload.to_bytes()).robot_id
-                        for r in session.get(keys.all_info_queries(), timeout=1.0) if r.ok is not None]
+            found[:] = [
+                decode_info(r.ok.payload.to_bytes()).robot_id
+                for r in session.get(keys.all_info_queries(), timeout=1.0)
+                if r.ok is not None
+            ]
             return bool(found)
 
         wait_until(ask, "a reply to tetra/*/q/info")
@@ -164,8 +170,10 @@ def test_the_console_sets_the_msgpack_encoding_on_every_put(edge: tuple[EdgeServ
         finally:
             link.close()
     with lock:
-        assert encodings == {f"{keys.intent(ROBOT, 'op1')} application/msgpack",
-                             f"{keys.estop(ROBOT, 'op1')} application/msgpack"}
+        assert encodings == {
+            f"{keys.intent(ROBOT, 'op1')} application/msgpack",
+            f"{keys.estop(ROBOT, 'op1')} application/msgpack",
+        }
 
 
 # -- a key twice ------------------------------------------------------------------------------------------
@@ -174,8 +182,9 @@ def test_the_console_sets_the_msgpack_encoding_on_every_put(edge: tuple[EdgeServ
 def _map(items: list[tuple[str, Any]]) -> bytes:
     import msgpack
 
-    return bytes([0xDE]) + len(items).to_bytes(2, "big") + b"".join(msgpack.packb(k) + msgpack.packb(v)
-                                                                   for k, v in items)
+    return (
+        bytes([0xDE]) + len(items).to_bytes(2, "big") + b"".join(msgpack.packb(k) + msgpack.packb(v) for k, v in items)
+    )
 
 
 def test_a_key_twice_is_undecodable_at_the_top_and_in_a_nested_map_of_the_state() -> None:

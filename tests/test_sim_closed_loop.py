@@ -17,8 +17,9 @@ from robot_edge.steering import Steering, SteeringConfig
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
 
 
-def _run(robot: RobotConfig, command: GaitCommand, seconds: float, warmup: float,
-         steering: SteeringConfig | None) -> Trial:
+def _run(
+    robot: RobotConfig, command: GaitCommand, seconds: float, warmup: float, steering: SteeringConfig | None
+) -> Trial:
     j = robot.joystick
     controllers = None if steering is None else Steering(steering, j.dead_zone, j.sigma_max, robot.gait.period)
     return run_gait(Simulation(robot, threaded=False), command, seconds, warmup=warmup, steering=controllers)

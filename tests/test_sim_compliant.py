@@ -143,8 +143,9 @@ def _tip_deflection(sim_cfg: SimConfig, force: float) -> float:
     start = sim.tips_in_limb_frames()[0, 0]
     for _ in range(400):
         sim.data.qfrc_applied[:] = 0.0
-        mujoco.mj_applyFT(sim.model, sim.data, force * direction, np.zeros(3), sim.data.site_xpos[site], body,
-                          sim.data.qfrc_applied)
+        mujoco.mj_applyFT(
+            sim.model, sim.data, force * direction, np.zeros(3), sim.data.site_xpos[site], body, sim.data.qfrc_applied
+        )
         sim.step(2)
     return float(sim.tips_in_limb_frames()[0, 0] - start)
 

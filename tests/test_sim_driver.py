@@ -282,8 +282,12 @@ def test_sim_driver_builds_compliant_limbs_from_its_table() -> None:
     """``limb_model = "compliant"`` in the [sim] table: the shared world's limbs are PMA motors, and the
     pressures the edge writes reach them (the realised pressures are the motors' controls)."""
     shared: dict[str, object] = {}
-    driver = open_regulator(SimRegulatorConfig(), ROBOT, shared,
-                            sim=SimConfig.from_mapping({"limb_model": "compliant", "regulator_tau": 0.05}))
+    driver = open_regulator(
+        SimRegulatorConfig(),
+        ROBOT,
+        shared,
+        sim=SimConfig.from_mapping({"limb_model": "compliant", "regulator_tau": 0.05}),
+    )
     with driver:
         sim = shared[SHARED_KEY]
         assert isinstance(sim, Simulation) and sim.compliant and sim.model.nu == 12

@@ -27,18 +27,23 @@ SPEED_BAND = (5e-3, 50e-3)
 """m/s. Pneumatic soft crawlers in the literature (issue 5: about 5-50 mm/s)."""
 
 
-def _trial(period: float, friction: float, stiffness: float, command: GaitCommand, seconds: float = 20.0,
-           sample_every: int = 5) -> Trial:
+def _trial(
+    period: float, friction: float, stiffness: float, command: GaitCommand, seconds: float = 20.0, sample_every: int = 5
+) -> Trial:
     base = SimConfig()
-    sim_cfg = base.replace(ground_friction=base.ground_friction * friction,
-                                  tip_friction=base.tip_friction * friction, limb_stiffness=stiffness)
+    sim_cfg = base.replace(
+        ground_friction=base.ground_friction * friction,
+        tip_friction=base.tip_friction * friction,
+        limb_stiffness=stiffness,
+    )
     robot = RobotConfig(gait=GaitConfig(period=period))
     return run_gait(Simulation(robot, sim_cfg, threaded=False), command, seconds, sample_every=sample_every)
 
 
 @pytest.mark.parametrize(("period", "friction", "stiffness"), SPREAD)
-def test_forward_stick_crawls_forward_with_little_heading_change(period: float, friction: float,
-                                                                 stiffness: float) -> None:
+def test_forward_stick_crawls_forward_with_little_heading_change(
+    period: float, friction: float, stiffness: float
+) -> None:
     t = _trial(period, friction, stiffness, GaitCommand(sigma_y=0.12), sample_every=1)  # contacts every 20 ms
     assert SPEED_BAND[0] <= t.forward_speed <= SPEED_BAND[1], t.summary()
     # heading and drift from the poses averaged over whole cycles (the body swings +-13 deg and +-46 mm every
@@ -57,13 +62,23 @@ def test_forward_stick_crawls_forward_with_little_heading_change(period: float, 
     assert np.all(t.lift_fraction[2:] > 0.04) and t.lift_fraction[1] < 0.03, t.lift_fraction
 
 
-@pytest.mark.parametrize(("period", "friction", "stiffness"), [
-    pytest.param(*SPREAD[0], marks=pytest.mark.xfail(strict=True, reason=(
-        "faster than the band: at a 1.5 s period the backward crawl runs 40.6-52.7 mm/s over friction and stiffness "
-        "(above 50 in 5 of 9; 50.9 here), just above the 50 mm/s end of the band of pneumatic soft crawlers; "
-        "docs/simulation.md"))),
-    *SPREAD[1:],
-])
+@pytest.mark.parametrize(
+    ("period", "friction", "stiffness"),
+    [
+        pytest.param(
+            *SPREAD[0],
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason=(
+                    "faster than the band: at a 1.5 s period the backward crawl runs 40.6-52.7 mm/s over friction "
+                    "and stiffness (above 50 in 5 of 9; 50.9 here), just above the 50 mm/s end of the band of "
+                    "pneumatic soft crawlers; docs/simulation.md"
+                ),
+            ),
+        ),
+        *SPREAD[1:],
+    ],
+)
 def test_backward_stick_crawls_backward(period: float, friction: float, stiffness: float) -> None:
     t = _trial(period, friction, stiffness, GaitCommand(sigma_y=-0.12))
     assert SPEED_BAND[0] <= -t.forward_speed <= SPEED_BAND[1], t.summary()
@@ -73,8 +88,9 @@ def test_backward_stick_crawls_backward(period: float, friction: float, stiffnes
 
 @pytest.mark.parametrize(("period", "friction", "stiffness"), [SPREAD[0], SPREAD[2]])
 @pytest.mark.parametrize("sense", [1, -1])
-def test_in_place_turning_turns_with_little_translation(period: float, friction: float, stiffness: float,
-                                                        sense: int) -> None:
+def test_in_place_turning_turns_with_little_translation(
+    period: float, friction: float, stiffness: float, sense: int
+) -> None:
     t = _trial(period, friction, stiffness, GaitCommand(sigma_x=0.12 * sense), seconds=10.0)
     # stick right (+x) -> clockwise (negative heading change), left -> anti-clockwise
     assert -sense * t.cycle.heading_change > math.radians(30.0), t.summary()
@@ -92,8 +108,9 @@ def test_turning_while_moving_turns_the_way_the_stick_points(sense: int) -> None
 
 @pytest.mark.parametrize(("period", "friction", "stiffness"), SPREAD)
 @pytest.mark.parametrize("sense", [1, -1])
-def test_turning_while_moving_holds_across_the_spread(period: float, friction: float, stiffness: float,
-                                                      sense: int) -> None:
+def test_turning_while_moving_holds_across_the_spread(
+    period: float, friction: float, stiffness: float, sense: int
+) -> None:
     # The issue's 20 s of stick at the corners and centre of the spread (bench/sim_locomotion.py: all 27).
     t = _trial(period, friction, stiffness, GaitCommand(sigma_x=0.06 * sense, sigma_y=0.10))
     assert t.cycle.forward_speed > 0.0, t.summary()
@@ -102,8 +119,9 @@ def test_turning_while_moving_holds_across_the_spread(period: float, friction: f
 
 @pytest.mark.parametrize(("period", "friction", "stiffness"), [SPREAD[0], SPREAD[2]])
 @pytest.mark.parametrize("sense", [1, -1])
-def test_stick_hard_to_one_side_half_forward_advances_and_turns_the_sticks_way(period: float, friction: float,
-                                                                               stiffness: float, sense: int) -> None:
+def test_stick_hard_to_one_side_half_forward_advances_and_turns_the_sticks_way(
+    period: float, friction: float, stiffness: float, sense: int
+) -> None:
     # Stick (+-0.12, 0.06): eq. (10) gives 0.120 / 0.014 m, a strong rear limb with a nearly idle partner, which
     # turned the robot towards the strong limb's side (docs/simulation.md "Steering"); the bounded radius ratio
     # (common.gait.bound_ratio) makes it 0.089 / 0.045 m. Stick right must turn clockwise, left anti-clockwise.
@@ -118,8 +136,13 @@ def test_full_stick_at_45_degrees_turns_the_sticks_way_from_any_start_phase(phas
     # 20 s, cycle means, with the paper's radii 0.110 / 0.035 m); with the bounded ratio it turns clockwise.
     robot = RobotConfig(gait=GaitConfig(period=2.0))
     core = GaitCore(robot)
-    t = run_gait(Simulation(robot, SimConfig(), threaded=False), GaitCommand(sigma_x=0.085, sigma_y=0.085), 10.0,
-                 core=core, state=core.initial_state(phase=phase))
+    t = run_gait(
+        Simulation(robot, SimConfig(), threaded=False),
+        GaitCommand(sigma_x=0.085, sigma_y=0.085),
+        10.0,
+        core=core,
+        state=core.initial_state(phase=phase),
+    )
     assert t.cycle.yaw_rate < -math.radians(0.3), t.summary()
     assert t.cycle.forward_speed > 2e-3, t.summary()
 
@@ -127,8 +150,9 @@ def test_full_stick_at_45_degrees_turns_the_sticks_way_from_any_start_phase(phas
 @pytest.mark.parametrize("seed", [0, 1])
 def test_forward_stick_crawls_forward_over_uneven_ground(seed: int) -> None:
     # The rough world (30 mm bumps about 80 mm across): the crawl still advances and nothing tips.
-    sim = Simulation(RobotConfig(gait=GaitConfig(period=2.0)), SimConfig(world="rough", terrain_seed=seed),
-                     threaded=False)
+    sim = Simulation(
+        RobotConfig(gait=GaitConfig(period=2.0)), SimConfig(world="rough", terrain_seed=seed), threaded=False
+    )
     t = run_gait(sim, GaitCommand(sigma_y=0.12), 20.0)
     assert t.forward > 0.1 and abs(t.lateral) < t.forward, t.summary()
     assert t.tipping_events == 0 and t.final_upright > 0.9, t.summary()
@@ -155,11 +179,16 @@ def test_cog_shift_moves_the_centre_of_mass_forward_during_a_fast_crawl() -> Non
     assert mean_com_x("on") - mean_com_x("off") > 3e-3
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "not reproduced: with and without the CoG shift a fast crawl (1.5 s period) has the same 23 deg peak tilt, no "
-    "tipping events, and a 1-2 mm smaller static margin with the shift; nothing tips, flat, on slopes or over rough "
-    "ground (bench/sim_cog_rough.py: 0 tips in 72 runs); the side edges of the support triangle set the margin "
-    "and the shift moves the CoM towards its apex; see docs/simulation.md"))
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "not reproduced: with and without the CoG shift a fast crawl (1.5 s period) has the same 23 deg peak tilt, "
+        "no tipping events, and a 1-2 mm smaller static margin with the shift; nothing tips, flat, on slopes or over "
+        "rough "
+        "ground (bench/sim_cog_rough.py: 0 tips in 72 runs); the side edges of the support triangle set the margin "
+        "and the shift moves the CoM towards its apex; see docs/simulation.md"
+    ),
+)
 def test_fast_crawl_is_more_stable_with_the_cog_shift() -> None:
     off = _trial(1.5, 1.0, 1.0, GaitCommand(sigma_y=0.12, cog_shift="off"), seconds=10.0)
     on = _trial(1.5, 1.0, 1.0, GaitCommand(sigma_y=0.12, cog_shift="on"), seconds=10.0)

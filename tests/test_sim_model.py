@@ -331,8 +331,7 @@ def test_mjcf_is_deterministic() -> None:
 
 def _ground_height(sim: Simulation, x: float, y: float) -> float:
     geom = np.array([-1], dtype=np.int32)
-    distance = mujoco.mj_ray(sim.model, sim.data, np.array([x, y, 1.0]), np.array([0.0, 0.0, -1.0]), None, 1, -1,
-                             geom)
+    distance = mujoco.mj_ray(sim.model, sim.data, np.array([x, y, 1.0]), np.array([0.0, 0.0, -1.0]), None, 1, -1, geom)
     assert sim.model.geom(int(geom[0])).name == "terrain"
     return 1.0 - float(distance)
 

@@ -168,8 +168,7 @@ def test_falling_off_the_ledge_changes_the_top_limb_and_after_the_remap_forward_
     # a lean beyond the tipping threshold (30 degrees) counts as one tipping event when the crawl starts
     lean_deg = math.degrees(math.acos(min(1.0, float(_role_frame(sim, orientation)[2, 2])))) if leaning else 0.0
     start_x = float(sim.pose().position[0])
-    trial = run_gait(sim, GaitCommand(sigma_y=0.12, orientation=orientation), 20.0, core=core, state=state,
-                     settle=0.0)
+    trial = run_gait(sim, GaitCommand(sigma_y=0.12, orientation=orientation), 20.0, core=core, state=state, settle=0.0)
     assert trial.forward > 0.02  # forward in its new pose (measured: ~55 mm in 20 s)
     assert trial.tipping_events == (1 if lean_deg > TIP_THRESHOLD_DEG else 0) and trial.final_upright > 0.9
     if leaning:  # pushed off the face and away from it (the face is at x = 0.16 m, the robot below it in +x)

@@ -26,8 +26,14 @@ def _roll_sample(t: float, roll: float) -> ImuSample:
     return make_sample(t, [math.cos(-roll / 2), math.sin(-roll / 2), 0.0, 0.0], [0.0, 0.0, 0.0], [0, 0, 9.81])
 
 
-def _run(controller: YawRateController, command: GaitCommand, rate: float, seconds: float,
-         heading0: float = 0.0, t0: float = 0.0) -> GaitCommand:
+def _run(
+    controller: YawRateController,
+    command: GaitCommand,
+    rate: float,
+    seconds: float,
+    heading0: float = 0.0,
+    t0: float = 0.0,
+) -> GaitCommand:
     out = command
     for k in range(round(seconds / DT)):
         t = t0 + k * DT
@@ -74,8 +80,14 @@ def test_the_trim_is_bounded_and_the_integral_does_not_wind_up() -> None:
     assert abs(cfg.yaw_ki * c.integral / PERIOD) <= 0.02 + 1e-12
     # the robot now turns too fast: the trim comes off within three cycles instead of after a minute of unwinding
     # (nor does the reference make it catch up the minute's lost heading: heading_error_max)
-    later = _run(c, GaitCommand(sigma_x=SMAX, sigma_y=0.08), -5 * cfg.yaw_rate_max, 3 * PERIOD,
-                 heading0=5 * cfg.yaw_rate_max * 60.0, t0=60.0)  # the heading goes on from where it was
+    later = _run(
+        c,
+        GaitCommand(sigma_x=SMAX, sigma_y=0.08),
+        -5 * cfg.yaw_rate_max,
+        3 * PERIOD,
+        heading0=5 * cfg.yaw_rate_max * 60.0,
+        t0=60.0,
+    )  # the heading goes on from where it was
     assert later.turn_trim < 0.02
 
 

@@ -228,8 +228,7 @@ def test_speckle_range_is_in_pixels_for_both_matchers() -> None:
     for matcher in ("bm", "sgbm"):
         m = DisparityMatcher(config.replace(matcher=matcher))
         filtered = m.compute(scene.left, scene.right)
-        raw = DisparityMatcher(config.replace(matcher=matcher, speckle_window_size=0)).compute(
-            scene.left, scene.right)
+        raw = DisparityMatcher(config.replace(matcher=matcher, speckle_window_size=0)).compute(scene.left, scene.right)
         expected = raw.copy()
         cv2.filterSpeckles(expected, m.invalid_value, 80, 2 * 16)  # 2 px in the map's 1/16 px units
         assert np.array_equal(filtered, expected), matcher
@@ -242,8 +241,9 @@ def test_rectification_fused_into_the_bands_gives_the_same_map(bands: int) -> No
 
     scene = obstacle_scene(seed=24)
     ideal = StereoCalibration.ideal(320, 240, 178.0, 0.06)
-    distorted = dc.replace(ideal, D1=np.array([[-0.05, 0.01, 0.0, 0.0, 0.0]]),
-                           D2=np.array([[0.04, -0.01, 0.0, 0.0, 0.0]]))
+    distorted = dc.replace(
+        ideal, D1=np.array([[-0.05, 0.01, 0.0, 0.0, 0.0]]), D2=np.array([[0.04, -0.01, 0.0, 0.0, 0.0]])
+    )
     reference = DisparityMatcher(VisionConfig(match_bands=1))
     matcher = DisparityMatcher(VisionConfig(match_bands=bands))
     try:

@@ -278,8 +278,9 @@ def test_banded_matching_publishes_the_same_maps(scene, tmp_path):
     maps = {}
     frames = [frame(scene.merged(), seq) for seq in range(3)]  # one capture time each, for both runs
     for bands in (1, 2):
-        worker = VisionWorker(ScriptedCamera([]), {**FLAT, "calibration": str(path), "match_bands": bands},
-                              lambda m: None)
+        worker = VisionWorker(
+            ScriptedCamera([]), {**FLAT, "calibration": str(path), "match_bands": bands}, lambda m: None
+        )
         maps[bands] = [worker.process(f) for f in frames]
         assert worker.status()["calibration"] != "nominal"
         worker._matcher.close()

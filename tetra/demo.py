@@ -99,8 +99,12 @@ def start_edge(config: Path, log_path: Path | None) -> subprocess.Popen[bytes]:
     env.setdefault("MUJOCO_GL", "egl")
     out = open(log_path, "wb") if log_path is not None else None  # noqa: SIM115 - closed with the process
     try:
-        return subprocess.Popen([sys.executable, "-m", "tetra", "edge", "--config", str(config)],
-                                stdout=out, stderr=subprocess.STDOUT if out else None, env=env)
+        return subprocess.Popen(
+            [sys.executable, "-m", "tetra", "edge", "--config", str(config)],
+            stdout=out,
+            stderr=subprocess.STDOUT if out else None,
+            env=env,
+        )
     finally:
         if out is not None:
             out.close()  # the child holds its own descriptor
@@ -343,8 +347,9 @@ def main(argv: list[str]) -> int:
             else:
                 from console.app import main as console_main
 
-                status = console_main(["--robot", args.robot, "--connect", endpoint, "--mode", "peer",
-                                       "--robot-config", str(config)])
+                status = console_main(
+                    ["--robot", args.robot, "--connect", endpoint, "--mode", "peer", "--robot-config", str(config)]
+                )
         finally:
             code = stop_edge(edge)
             if code not in (0, None) or (args.headless and status != 0):

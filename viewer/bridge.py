@@ -48,6 +48,7 @@ CONFIG_RETRY = 2.0
 JOIN_TIMEOUT = 5.0
 """s. Bound on waiting for the worker to finish on close."""
 
+
 class FoxgloveBridge:
     """Serve one robot's streams to Foxglove. Use as a context manager (or ``start()`` / ``close()``)."""
 

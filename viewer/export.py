@@ -69,8 +69,11 @@ def export_messages(
         # Routed by key, as the live bridge subscribes: intents only on protocol 2's per-console keys
         # (tetra/<id>/cmd/intent/<console>); protocol 1's shared key is not an intent any edge acts on.
         route: dict[str, Callable[[Sample], None]] = {
-            keys.state(robot_id): pub.state, keys.disparity(robot_id): pub.map, keys.sim_pose(robot_id): pub.pose,
-            keys.image(robot_id): pub.image}
+            keys.state(robot_id): pub.state,
+            keys.disparity(robot_id): pub.map,
+            keys.sim_pose(robot_id): pub.pose,
+            keys.image(robot_id): pub.image,
+        }
         configured = False
         for message in messages:
             summary.messages_read += 1
@@ -94,8 +97,9 @@ def export_messages(
     return summary
 
 
-def export_foxglove(recording: str | Path, out: str | Path, *, overwrite: bool = False,
-                    progress: Any = None) -> ExportSummary:
+def export_foxglove(
+    recording: str | Path, out: str | Path, *, overwrite: bool = False, progress: Any = None
+) -> ExportSummary:
     """``tetra report --foxglove``: a recording's messages through :func:`export_messages` into ``out``.
 
     Refuses, with :class:`recording.RecordingError` and before writing anything, a file that is not a tetra

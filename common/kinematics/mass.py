@@ -220,8 +220,10 @@ def nearest_edge_normal(point_xy: ArrayLike, polygon: ArrayLike) -> FloatArray:
     pt = np.asarray(point_xy, dtype=np.float64)
     poly = np.asarray(polygon, dtype=np.float64).reshape(-1, 2)
     if pt.shape != (2,) or len(poly) < 3:
-        raise ValueError(f"nearest_edge_normal: expected one point (2,) and a polygon of >= 3 vertices, got "
-                         f"{pt.shape} and {len(poly)}")
+        raise ValueError(
+            f"nearest_edge_normal: expected one point (2,) and a polygon of >= 3 vertices, got "
+            f"{pt.shape} and {len(poly)}"
+        )
     edges, lengths, signed = _edge_lines(pt, poly)
     if signed.min() < 0.0:
         raise ValueError("nearest_edge_normal: the point is outside the polygon")

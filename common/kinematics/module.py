@@ -87,9 +87,7 @@ def configuration_from_lengths(lengths: ArrayLike, radius: float) -> tuple[Float
     return theta, phi
 
 
-def pressures_from_lengths(
-    lengths: ArrayLike, gain: float, offset: float, p_min: float, p_max: float
-) -> FloatArray:
+def pressures_from_lengths(lengths: ArrayLike, gain: float, offset: float, p_min: float, p_max: float) -> FloatArray:
     """Sec. III-A: regulator pressures (bar) ``P = gain * l + offset`` limited to ``[p_min, p_max]``."""
     return np.clip(gain * np.asarray(lengths, dtype=np.float64) + offset, p_min, p_max)
 
@@ -272,9 +270,7 @@ def g_inverse(s: ArrayLike, *, saturate: bool = False) -> FloatArray:
     return result
 
 
-def tip_inverse(
-    x: ArrayLike, y: ArrayLike, length: float, *, saturate: bool = False
-) -> tuple[FloatArray, FloatArray]:
+def tip_inverse(x: ArrayLike, y: ArrayLike, length: float, *, saturate: bool = False) -> tuple[FloatArray, FloatArray]:
     """Eq. (5): ``(theta, phi)`` (rad) that put the tip over ``(x, y)`` (m) in the module's base frame.
 
     (5a) ``theta = atan2(y, x)`` (0 on the axis); (5b) phi from :func:`g_inverse`. The tip's z follows
@@ -306,9 +302,7 @@ def g_inverse_scalar(s: float, *, saturate: bool = False) -> float:
         raise ValueError(f"g_inverse: s must be >= 0 and not NaN, got {s!r}")
     if s > G_MAX:
         if not saturate:
-            raise UnreachableError(
-                f"target {s:.6g} L off the module axis; the workspace ends at {G_MAX:.6f} L"
-            )
+            raise UnreachableError(f"target {s:.6g} L off the module axis; the workspace ends at {G_MAX:.6f} L")
         s = G_MAX
     if s < _SERIES_LIMIT:
         s2 = s * s

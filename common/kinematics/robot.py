@@ -57,17 +57,13 @@ def limb_rotations(limb_angle: float) -> FloatArray:
     arccos(-1/3) for a regular tetrahedron (see ``BodyConfig.limb_angle``). Index 0 is Limb1.
     """
     tilt = rot_y(limb_angle)
-    return np.stack(
-        [np.eye(3), tilt, rot_z(2.0 * math.pi / 3.0) @ tilt, rot_z(4.0 * math.pi / 3.0) @ tilt]
-    )
+    return np.stack([np.eye(3), tilt, rot_z(2.0 * math.pi / 3.0) @ tilt, rot_z(4.0 * math.pi / 3.0) @ tilt])
 
 
 def limb_rotations_as_printed(limb_angle: float) -> FloatArray:
     """Eq. (6) exactly as printed, kept only so that erratum E1 can be demonstrated by a test."""
     tilt = rot_y(limb_angle)
-    return np.stack(
-        [np.eye(3), tilt, tilt @ rot_z(2.0 * math.pi / 3.0), tilt @ rot_z(4.0 * math.pi / 3.0)]
-    )
+    return np.stack([np.eye(3), tilt, tilt @ rot_z(2.0 * math.pi / 3.0), tilt @ rot_z(4.0 * math.pi / 3.0)])
 
 
 def limb_base_transforms(config: RobotConfig) -> FloatArray:

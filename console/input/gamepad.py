@@ -160,8 +160,9 @@ class GamepadStick(StickInput):
         if self.config.invert_y:
             y = -y
         enabled = self._deadman_down if self.has_deadman else True
-        return self.sample_from_unit(x * self.config.scale_x, y * self.config.scale_y, enabled=enabled,
-                                     status=self._status)
+        return self.sample_from_unit(
+            x * self.config.scale_x, y * self.config.scale_y, enabled=enabled, status=self._status
+        )
 
     def _drain(self) -> None:
         ecodes = self._evdev.ecodes

@@ -96,8 +96,13 @@ class DepthHint:
         """From a :class:`console.link.MapFrame` (its header and depth)."""
         h = frame.header
         found = math.isfinite(h.nearest_m)
-        return cls(sequence=h.sequence, depth=frame.depth, nearest_m=h.nearest_m if found else None,
-                   nearest_xy=(h.nearest_x, h.nearest_y) if found else None, eye_width=h.width * h.downsample)
+        return cls(
+            sequence=h.sequence,
+            depth=frame.depth,
+            nearest_m=h.nearest_m if found else None,
+            nearest_xy=(h.nearest_x, h.nearest_y) if found else None,
+            eye_width=h.width * h.downsample,
+        )
 
     @property
     def marker_in_map(self) -> tuple[float, float] | None:
@@ -163,7 +168,11 @@ def _colour(code: int) -> Color:
 
 
 def rgb_strips(
-    rgb: NDArray[np.uint8], cols: int, rows: int, styles: CellStyles, marker: tuple[float, float] | None = None,
+    rgb: NDArray[np.uint8],
+    cols: int,
+    rows: int,
+    styles: CellStyles,
+    marker: tuple[float, float] | None = None,
     segments: dict[int, Segment] | None = None,
 ) -> list[Strip]:
     """The image as ``rows`` strips of ``cols`` half-block cells, centred, aspect kept; ``marker`` (image px) is
@@ -370,4 +379,3 @@ class CameraPanel(Vertical):
             self.pixels.image = Image.fromarray(rgb)  # type: ignore[attr-defined]
         else:
             self.cells.set_image(rgb, marker)
-

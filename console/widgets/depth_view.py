@@ -160,7 +160,11 @@ class DepthImage(CellCanvas):
 
 
 def layout_strips(
-    depth: NDArray[np.floating], cols: int, rows: int, max_range: float, styles: dict[int, Style],
+    depth: NDArray[np.floating],
+    cols: int,
+    rows: int,
+    max_range: float,
+    styles: dict[int, Style],
     segments: dict[int, Segment] | None = None,
 ) -> list[Strip]:
     """The map as ``rows`` strips of ``cols`` cells (centred, half-block pixels); see the module docstring."""
@@ -178,8 +182,9 @@ BOX_STYLE = Style(color="bright_yellow", bgcolor="black", bold=True)
 """The obstacle boxes: drawn over the map's colours, readable on either scale."""
 
 
-def mark_obstacles(strips: list[Strip], obstacles: tuple[ObstacleMark, ...], fitted: tuple[int, int],
-                   cols: int, rows: int) -> None:
+def mark_obstacles(
+    strips: list[Strip], obstacles: tuple[ObstacleMark, ...], fitted: tuple[int, int], cols: int, rows: int
+) -> None:
     """Draw each obstacle's box (numbered 1.. in list order) over ``strips``, the map laid out by
     :func:`layout_strips` as ``fitted`` (w, h) pixels centred in ``cols`` x ``rows`` cells. In place."""
     w, h = fitted
@@ -293,8 +298,9 @@ class NearestWarning(Static):
     def render(self) -> str:
         if not self.has_map:
             return "nearest obstacle: no map"
-        listed = "  ".join(f"{k} {ob.distance_m:.2f} m {side(ob.bearing_rad)}"
-                           for k, ob in enumerate(self.obstacles, start=1))
+        listed = "  ".join(
+            f"{k} {ob.distance_m:.2f} m {side(ob.bearing_rad)}" for k, ob in enumerate(self.obstacles, start=1)
+        )
         if self.nearest is None:
             return f"obstacles: {listed}" if listed else "nearest obstacle: none in view"
         if self.nearest < self.threshold:
@@ -315,8 +321,9 @@ class DepthPanel(Vertical):
     DepthPanel { height: 1fr; }
     """
 
-    def __init__(self, *, max_range: float = 3.0, colormap: str = "grey", near_warning: float = 0.3,
-                 **kwargs: object) -> None:
+    def __init__(
+        self, *, max_range: float = 3.0, colormap: str = "grey", near_warning: float = 0.3, **kwargs: object
+    ) -> None:
         super().__init__(**kwargs)  # type: ignore[arg-type]
         self.image = DepthImage(max_range=max_range, colormap=colormap)
         self.legend = DepthLegend(max_range=max_range, colormap=colormap)

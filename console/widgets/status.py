@@ -136,10 +136,15 @@ class RobotPanel(AutoHeight):
     def show(self, status: LinkStatus) -> None:
         """Redraw only if something shown changed (the state's seq and time change with every state)."""
         s = status.state
-        key = (None if s is None else (s.gait, s.pose, s.safety, s.errors[-1:],
-                                 s.assist and (s.assist.action, s.assist.reason)), online(status),
-               None if status.state_age is None or online(status) else round(status.state_age), status.controls,
-               status.console_id)
+        key = (
+            None
+            if s is None
+            else (s.gait, s.pose, s.safety, s.errors[-1:], s.assist and (s.assist.action, s.assist.reason)),
+            online(status),
+            None if status.state_age is None or online(status) else round(status.state_age),
+            status.controls,
+            status.console_id,
+        )
         if key == self._key:
             return
         self._key = key
@@ -172,8 +177,7 @@ class RobotPanel(AutoHeight):
         text.append(f"  orientation {g.orientation} (top L{o.top_limb}, front L{o.front_limb})", style=dim)
         if pose.suggested_orientation is not None and pose.suggested_orientation != g.orientation:
             so = ORIENTATIONS[pose.suggested_orientation]
-            text.append(f"  ⚠ toppled? robot suggests {so.index} (top L{so.top_limb}): press m",
-                        style="bold yellow")
+            text.append(f"  ⚠ toppled? robot suggests {so.index} (top L{so.top_limb}): press m", style="bold yellow")
         if st.controls.manoeuvre:
             text.append(f"  manoeuvre {st.controls.manoeuvre}", style="bold magenta")
         if s.assist is not None:  # the edge's speed and ledge guards (robot_edge/assist.py)
@@ -252,8 +256,10 @@ class LinkPanel(AutoHeight):
         c = st.counters
         dropped = c.get("state_malformed", 0) + c.get("map_malformed", 0)
         text.append("  dropped ", style="dim")
-        text.append(f"state {c.get('state_malformed', 0)} map {c.get('map_malformed', 0)}",
-                    style="bold yellow" if dropped else "")
+        text.append(
+            f"state {c.get('state_malformed', 0)} map {c.get('map_malformed', 0)}",
+            style="bold yellow" if dropped else "",
+        )
         if c.get("callback_errors", 0) or c.get("send_errors", 0):
             text.append(f"  errors cb {c.get('callback_errors', 0)} send {c.get('send_errors', 0)}", style="bold red")
         return text

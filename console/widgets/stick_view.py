@@ -70,8 +70,14 @@ class StickView(Static):
     StickView { height: auto; width: 1fr; }
     """
 
-    def __init__(self, joystick: JoystickConfig | None = None, gait: GaitConfig | None = None, *,
-                 rows: int = 11, **kwargs: object) -> None:
+    def __init__(
+        self,
+        joystick: JoystickConfig | None = None,
+        gait: GaitConfig | None = None,
+        *,
+        rows: int = 11,
+        **kwargs: object,
+    ) -> None:
         super().__init__(**kwargs)  # type: ignore[arg-type]
         self.joystick = joystick or JoystickConfig()
         self.gait = gait or GaitConfig()

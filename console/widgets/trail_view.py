@@ -74,8 +74,10 @@ class TrailView(Static):
         path, net = trail.distances()
         what = "true pose" if trail.source == "true pose" else "[b]ESTIMATE[/b] from the gait"
         heading = trail.points[-1].heading
-        return (f"trail · {what}",
-                f"net {100 * net:.0f} cm · driven {100 * path:.0f} cm · {arrow(heading)} {math.degrees(heading):+.0f}°")
+        return (
+            f"trail · {what}",
+            f"net {100 * net:.0f} cm · driven {100 * path:.0f} cm · {arrow(heading)} {math.degrees(heading):+.0f}°",
+        )
 
     def render(self) -> Text:
         drawn = (self._key, self.size)

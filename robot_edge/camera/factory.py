@@ -34,7 +34,10 @@ def camera_section(table: Mapping[str, Any]) -> CameraConfig:
 
 
 def open_camera(
-    section: CameraConfig | Mapping[str, Any], robot: RobotConfig, shared: dict[str, Any], *,
+    section: CameraConfig | Mapping[str, Any],
+    robot: RobotConfig,
+    shared: dict[str, Any],
+    *,
     sim: Any = None,
 ) -> Camera:
     """Build (but do not connect) the camera ``section`` configures (a typed section, or a table to read).

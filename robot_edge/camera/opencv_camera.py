@@ -35,6 +35,7 @@ _BACKENDS = {"any": 0, "v4l2": 200, "gstreamer": 1800, "ffmpeg": 1900}
 """``camera.backend`` -> cv2.CAP_* API preference (CAP_ANY = 0, CAP_V4L2 = 200, CAP_GSTREAMER = 1800,
 CAP_FFMPEG = 1900); numeric so that the table needs no cv2 import."""
 
+
 class OpenCVCamera(Camera):
     """A merged side-by-side stereo camera read by ``cv2.VideoCapture`` in a reader thread.
 

@@ -56,8 +56,16 @@ MODE_CONFIG: Final = 0x00
 MODES: Final = {"imu": 0x08, "ndof": 0x0C}
 UNIT_SEL: Final = 0b0000_0010
 """Accelerometer m/s^2 (bit 0 = 0), gyroscope rad/s (bit 1 = 1), Euler radians (bit 2), Celsius, Windows orientation."""
-PLACEMENTS: Final = ((0x21, 0x04), (0x24, 0x00), (0x24, 0x06), (0x21, 0x02),
-                     (0x24, 0x03), (0x21, 0x01), (0x21, 0x07), (0x24, 0x05))
+PLACEMENTS: Final = (
+    (0x21, 0x04),
+    (0x24, 0x00),
+    (0x24, 0x06),
+    (0x21, 0x02),
+    (0x24, 0x03),
+    (0x21, 0x01),
+    (0x21, 0x07),
+    (0x24, 0x05),
+)
 """(AXIS_MAP_CONFIG, AXIS_MAP_SIGN) of placements P0..P7 (datasheet table 3-5)."""
 ACC_LSB: Final = 100.0
 GYR_LSB: Final = 900.0
@@ -70,9 +78,16 @@ UART_READ_OK: Final = 0xBB
 UART_WRITE_SUCCESS: Final = 0x01
 UART_BUS_OVER_RUN: Final = 0x07
 UART_STATUS: Final = {
-    0x01: "write success", 0x02: "read fail", 0x03: "write fail", 0x04: "invalid register address",
-    0x05: "register write disabled", 0x06: "wrong start byte", 0x07: "bus over-run", 0x08: "maximum length error",
-    0x09: "minimum length error", 0x0A: "receive character timeout",
+    0x01: "write success",
+    0x02: "read fail",
+    0x03: "write fail",
+    0x04: "invalid register address",
+    0x05: "register write disabled",
+    0x06: "wrong start byte",
+    0x07: "bus over-run",
+    0x08: "maximum length error",
+    0x09: "minimum length error",
+    0x0A: "receive character timeout",
 }
 RETRIES: Final = 5
 """Attempts per UART transaction when the chip answers bus over-run or nothing."""
@@ -154,8 +169,14 @@ class Bno055(Imu):
     name = "bno055"
     CONFIG = Bno055Config
 
-    def __init__(self, section: Bno055Config | Mapping[str, Any], shared: dict[str, object], *,
-                 sleep: Callable[[float], None] = time.sleep, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        section: Bno055Config | Mapping[str, Any],
+        shared: dict[str, object],
+        *,
+        sleep: Callable[[float], None] = time.sleep,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         super().__init__(section, shared)
         cfg = self.config
         assert isinstance(cfg, Bno055Config)

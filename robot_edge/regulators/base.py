@@ -60,9 +60,7 @@ class RegulatorDriver(abc.ABC):
         self.p_min = float(robot.pressure.p_min)
         self.p_max = float(min(robot.pressure.p_max, self.full_scale))
         if self.p_max <= self.p_min:
-            raise ConfigError(
-                f"regulator.full_scale = {self.full_scale!r}: below pressure.p_min = {self.p_min} bar"
-            )
+            raise ConfigError(f"regulator.full_scale = {self.full_scale!r}: below pressure.p_min = {self.p_min} bar")
         self.connected = False
 
     # lifecycle ------------------------------------------------------------------------------------

@@ -55,9 +55,7 @@ def open_regulator(
         cls = _load(section)
     except ImportError as exc:
         if not isinstance(section, SimRegulatorConfig):
-            raise RegulatorError(
-                f"regulator driver {section.driver!r} is not available in this build ({exc})"
-            ) from exc
+            raise RegulatorError(f"regulator driver {section.driver!r} is not available in this build ({exc})") from exc
         log.warning("regulator driver 'sim' unavailable (%s); using the first-order lag model 'lag'", exc)
         shared["regulator_fallback"] = f"sim unavailable ({exc}); lag model"
         return _load(LagConfig())(LagConfig(full_scale=section.full_scale).to_mapping(), robot, shared)  # type: ignore[no-any-return]

@@ -104,7 +104,9 @@ class NidaqmxRegulator(RegulatorDriver):
                 self._tasks[device] = task
                 for index, channel in group:
                     task.ao_channels.add_ao_voltage_chan(
-                        channel, name_to_assign_to_channel=CHANNEL_NAMES[index], min_val=0.0,
+                        channel,
+                        name_to_assign_to_channel=CHANNEL_NAMES[index],
+                        min_val=0.0,
                         max_val=self.volts_full_scale,
                     )
         except Exception as exc:
@@ -145,5 +147,10 @@ class NidaqmxRegulator(RegulatorDriver):
         self.writes += 1
 
     def status(self) -> dict[str, str | int | float | bool | None]:
-        return {"driver": self.name, "connected": self.connected, "tasks": len(self._tasks),
-                "writes": self.writes, "failures": self.failures}
+        return {
+            "driver": self.name,
+            "connected": self.connected,
+            "tasks": len(self._tasks),
+            "writes": self.writes,
+            "failures": self.failures,
+        }

@@ -182,9 +182,7 @@ class SimCamera(Camera):
 
     def _connect(self) -> None:
         try:
-            sim = shared_simulation(
-                self.shared, self.robot, self._sim_config if self._sim_keys else None, self.config
-            )
+            sim = shared_simulation(self.shared, self.robot, self._sim_config if self._sim_keys else None, self.config)
         except (ValueError, RuntimeError, OSError) as exc:
             raise CameraError(f"sim camera: cannot build the simulated robot: {exc}") from exc
         self.simulation = sim.acquire()
@@ -203,8 +201,10 @@ class SimCamera(Camera):
         self._ready.wait(timeout=30.0)
         if self._failed is not None:
             self._close()
-            raise CameraError(f"sim camera: offscreen rendering is not available ({self._failed}); "
-                              "set MUJOCO_GL=egl on a machine without a display")
+            raise CameraError(
+                f"sim camera: offscreen rendering is not available ({self._failed}); "
+                "set MUJOCO_GL=egl on a machine without a display"
+            )
 
     def _read(self, timeout: float) -> Frame | None:
         deadline = time.monotonic() + timeout

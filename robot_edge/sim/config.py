@@ -120,7 +120,6 @@ class SimConfig(Section, frozen=True):
         return self.hinge_kv * math.sqrt(self.limb_stiffness)
 
 
-
 class SimCameraConfig(Section, frozen=True, tag_field="driver", tag="sim"):
     """The simulated stereo camera on Limb1's tip (the paper's Hotpet dual-lens camera, Sec. V-C): the
     ``[camera]`` table with ``driver = "sim"``. It renders from the simulated robot the ``[sim]`` table builds."""

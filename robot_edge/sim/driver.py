@@ -40,9 +40,7 @@ class SimRegulatorDriver(RegulatorDriver):
     def __init__(self, section: Mapping[str, Any], robot: RobotConfig, shared: dict[str, object]) -> None:
         super().__init__(section, robot, shared)
         check_keys(section, _KEYS | {"full_scale"}, table="sim")
-        self.sim_config, self.camera_config = split_section(
-            {k: v for k, v in section.items() if k != "full_scale"}
-        )
+        self.sim_config, self.camera_config = split_section({k: v for k, v in section.items() if k != "full_scale"})
         self.simulation: Simulation | None = None
 
     def connect(self) -> None:

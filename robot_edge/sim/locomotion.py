@@ -74,8 +74,15 @@ class CycleMeans:
     """rad. The last cycle's mean unwrapped heading minus the starting heading."""
 
 
-def cycle_means(times: FloatArray, xy: FloatArray, heading: FloatArray, period: float, warmup: float,
-                start_xy: FloatArray, start_heading: float) -> CycleMeans:
+def cycle_means(
+    times: FloatArray,
+    xy: FloatArray,
+    heading: FloatArray,
+    period: float,
+    warmup: float,
+    start_xy: FloatArray,
+    start_heading: float,
+) -> CycleMeans:
     """Average samples over whole cycles of ``period`` s (see :class:`CycleMeans`).
 
     ``times`` (s, from the gait's start), ``xy`` (m, (n, 2) hub positions in the world), ``heading`` (rad,
@@ -105,8 +112,9 @@ def cycle_means(times: FloatArray, xy: FloatArray, heading: FloatArray, period: 
     mid = 0.5 * (means_h[1:] + means_h[:-1])
     along = float(np.sum(np.cos(mid) * steps[:, 0] + np.sin(mid) * steps[:, 1]))
     across = float(np.sum(-np.sin(mid) * steps[:, 0] + np.cos(mid) * steps[:, 1]))
-    return CycleMeans(cycles, span, along / span, across / span, float(means_h[-1] - means_h[0]) / span,
-                      forward, lateral, change)
+    return CycleMeans(
+        cycles, span, along / span, across / span, float(means_h[-1] - means_h[0]) / span, forward, lateral, change
+    )
 
 
 @dataclass
@@ -293,8 +301,15 @@ def run_gait(
     c, s = math.cos(heading0), math.sin(heading0)
     period = sim.robot.gait.period
     samples_array = np.array(track, dtype=float).reshape(-1, 4)
-    cycle = cycle_means(samples_array[:, 0], samples_array[:, 1:3], samples_array[:, 3], period,
-                        period if warmup is None else warmup, start.position[:2], heading0)
+    cycle = cycle_means(
+        samples_array[:, 0],
+        samples_array[:, 1:3],
+        samples_array[:, 3],
+        period,
+        period if warmup is None else warmup,
+        start.position[:2],
+        heading0,
+    )
     return Trial(
         command=command,
         seconds=ticks * dt,

@@ -201,8 +201,10 @@ def _limb_xml(robot: RobotConfig, sim: SimConfig, cam: SimCameraConfig | None, l
         ind = pad + "  " * (depth + 1)
         lines.append(f'{ind[:-2]}<body name="limb{j}_link{k}" pos="0 0 {z0:.9g}">')
         limits = f'range="{-hinge_limit:.6f} {hinge_limit:.6f}"'
-        hinges = [f'{ind}<joint name="limb{j}_j{k}{ax}" class="hinge" axis="{axis}" {limits}/>'
-                  for ax, axis in (("x", "1 0 0"), ("y", "0 1 0"))]
+        hinges = [
+            f'{ind}<joint name="limb{j}_j{k}{ax}" class="hinge" axis="{axis}" {limits}/>'
+            for ax, axis in (("x", "1 0 0"), ("y", "0 1 0"))
+        ]
         if sim.limb_model == "compliant" and k % 2 == 1:
             # Y before X on every other joint: a universal joint twists its link by about a^2 sin(2 theta) / 4,
             # with the opposite sign when the hinge order is swapped, so alternating cancels the twist that
@@ -211,8 +213,7 @@ def _limb_xml(robot: RobotConfig, sim: SimConfig, cam: SimCameraConfig | None, l
         lines.extend(hinges)
         rgba = f' rgba="{LIMB_COLOURS[limb]}"' if k == n - 1 else ""
         lines.append(
-            f'{ind}<geom name="limb{j}_link{k}" class="limb" fromto="0 0 0 0 0 {seg:.9g}" '
-            f'mass="{seg_mass:.9g}"{rgba}/>'
+            f'{ind}<geom name="limb{j}_link{k}" class="limb" fromto="0 0 0 0 0 {seg:.9g}" mass="{seg_mass:.9g}"{rgba}/>'
         )
         if k == n - 1:
             pad_r, pad_z = tip_pad(robot.module.diameter / 2.0)
@@ -256,8 +257,9 @@ def _camera_xml(cam: SimCameraConfig, tip_z: float, ind: str) -> list[str]:
     ]
 
 
-def build_mjcf(robot: RobotConfig, sim: SimConfig, world: World, camera: SimCameraConfig | None = None,
-               *, fixed_base: bool = False) -> str:
+def build_mjcf(
+    robot: RobotConfig, sim: SimConfig, world: World, camera: SimCameraConfig | None = None, *, fixed_base: bool = False
+) -> str:
     """The MJCF text of the robot in ``world``.
 
     ``fixed_base`` welds the hub in the air (no free joint) for the tests that hold a limb up and compare
@@ -275,17 +277,21 @@ def build_mjcf(robot: RobotConfig, sim: SimConfig, world: World, camera: SimCame
         coef = pma_tendon_coefficients(robot.module.radius)
         gear = pma_force_gain(robot, sim)
         p = robot.pressure
-        tendons = "  <tendon>\n" + "\n".join(
-            f'    <fixed name="limb{j}_pma{i + 1}">'
-            + "".join(
-                f'<joint joint="limb{j}_j{k}{ax}" coef="{coef[i, a]:.9g}"/>'
-                for k in range(n)
-                for a, ax in enumerate(("x", "y"))
+        tendons = (
+            "  <tendon>\n"
+            + "\n".join(
+                f'    <fixed name="limb{j}_pma{i + 1}">'
+                + "".join(
+                    f'<joint joint="limb{j}_j{k}{ax}" coef="{coef[i, a]:.9g}"/>'
+                    for k in range(n)
+                    for a, ax in enumerate(("x", "y"))
+                )
+                + "</fixed>"
+                for j in range(1, LIMB_COUNT + 1)
+                for i in range(3)
             )
-            + "</fixed>"
-            for j in range(1, LIMB_COUNT + 1)
-            for i in range(3)
-        ) + "\n  </tendon>\n"
+            + "\n  </tendon>\n"
+        )
         actuators = "\n".join(
             f'    <motor name="limb{j}_pma{i + 1}" tendon="limb{j}_pma{i + 1}" gear="{gear:.9g}" '
             f'ctrlrange="{p.p_min:.9g} {p.p_max:.9g}"/>'
@@ -429,9 +435,7 @@ def layout(model: Any, links: int) -> ModelLayout:
         pma_actuators=pmas,
         tip_sites=np.array([obj(mujoco.mjtObj.mjOBJ_SITE, f"limb{j}_tip") for j in range(1, LIMB_COUNT + 1)]),
         limb_bodies=np.array([obj(mujoco.mjtObj.mjOBJ_BODY, f"limb{j}") for j in range(1, LIMB_COUNT + 1)]),
-        tip_geoms=np.array(
-            [obj(mujoco.mjtObj.mjOBJ_GEOM, f"limb{j}_pad") for j in range(1, LIMB_COUNT + 1)]
-        ),
+        tip_geoms=np.array([obj(mujoco.mjtObj.mjOBJ_GEOM, f"limb{j}_pad") for j in range(1, LIMB_COUNT + 1)]),
         robot_geoms=np.array([g for g in range(model.ngeom) if int(model.geom_bodyid[g]) in robot_bodies]),
         hub_body=hub,
         imu_site=obj(mujoco.mjtObj.mjOBJ_SITE, "imu"),
@@ -451,8 +455,9 @@ def _is_descendant(model: Any, body: int, ancestor: int) -> bool:
     return False
 
 
-def compile_model(robot: RobotConfig, sim: SimConfig, world: World, camera: SimCameraConfig | None = None,
-                  *, fixed_base: bool = False) -> tuple[Any, ModelLayout]:
+def compile_model(
+    robot: RobotConfig, sim: SimConfig, world: World, camera: SimCameraConfig | None = None, *, fixed_base: bool = False
+) -> tuple[Any, ModelLayout]:
     """Compile :func:`build_mjcf` into a ``mujoco.MjModel`` and look up its :class:`ModelLayout`."""
     import mujoco
 

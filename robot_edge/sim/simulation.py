@@ -332,8 +332,9 @@ class Simulation(BackgroundLoop):
     def __enter__(self) -> Simulation:
         return self.acquire()
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self.release()
 
     # --- state --------------------------------------------------------------------------------------

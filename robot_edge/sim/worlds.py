@@ -176,10 +176,16 @@ def rough(height: float = 0.03, seed: int = 0) -> World:
     )
     terrain = (
         f'    <geom name="terrain" type="hfield" hfield="bumps" pos="0 0 {low:.6f}" material="carpet" '
-        f'{ENV_COLLISION}/>\n'
+        f"{ENV_COLLISION}/>\n"
     )
-    return World("rough", assets, _floor(terrain, z=low - 0.001), (0.0, 0.0), 0.0,
-                 f"uneven carpet, bumps {height * 1000:.0f} mm peak to peak (seed {seed})")
+    return World(
+        "rough",
+        assets,
+        _floor(terrain, z=low - 0.001),
+        (0.0, 0.0),
+        0.0,
+        f"uneven carpet, bumps {height * 1000:.0f} mm peak to peak (seed {seed})",
+    )
 
 
 def build_world(name: str, config: SimConfig | None = None) -> World:

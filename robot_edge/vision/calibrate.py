@@ -352,8 +352,10 @@ def calibrate_folder(
     lefts, rights, skipped = [], [], []
     for name, left, right in views:
         if (left.shape[1], left.shape[0]) != size or right.shape != left.shape:
-            skipped.append(f"{name} (size {left.shape[1]}x{left.shape[0]}, right {right.shape[1]}x{right.shape[0]}; "
-                           f"the first pair is {size[0]}x{size[1]})")
+            skipped.append(
+                f"{name} (size {left.shape[1]}x{left.shape[0]}, right {right.shape[1]}x{right.shape[0]}; "
+                f"the first pair is {size[0]}x{size[1]})"
+            )
             continue
         cl, why_left = detect_corners(left, board)
         cr, why_right = detect_corners(right, board)
@@ -616,8 +618,15 @@ def _live(args: argparse.Namespace) -> tuple[CalibrationReport, str]:
             camera = OpenCVCamera(args.device)
         with camera:
             print("show the chessboard to both lenses: move it across the image, near and far, tilted")
-            views = collect_live(camera, args.board, min_views=args.min_views, max_views=args.max_views,
-                                 timeout=args.timeout, views_dir=args.views_dir, max_speed=args.max_speed)
+            views = collect_live(
+                camera,
+                args.board,
+                min_views=args.min_views,
+                max_views=args.max_views,
+                timeout=args.timeout,
+                views_dir=args.views_dir,
+                max_speed=args.max_speed,
+            )
         camera_status = camera.status()
     except CameraError as exc:
         raise CalibrationFailed(str(exc)) from exc

@@ -164,5 +164,3 @@ class VisionConfig(Section, frozen=True):
         if data is None:
             return cls()
         return decode(cls, data, where="vision")
-
-

@@ -122,8 +122,14 @@ class ShapeHolder:
             p = self._robot.pressure
             lengths = project_to_backbone(lengths_from_pressures(self._lagged, p.gain, p.offset))
             theta, phi = configuration_from_lengths(lengths, self._robot.module.radius)
-            shape = LimbShape(float(time_s), tuple(float(v) for v in theta), tuple(float(v) for v in phi),
-                              tuple(int(r) for r in roles), travel, up)  # type: ignore[arg-type]
+            shape = LimbShape(
+                float(time_s),
+                tuple(float(v) for v in theta),
+                tuple(float(v) for v in phi),
+                tuple(int(r) for r in roles),  # type: ignore[arg-type]
+                travel,
+                up,
+            )
             self._shapes.append(shape)
             self._command = command
             self._last = float(time_s)

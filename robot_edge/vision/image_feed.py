@@ -285,4 +285,3 @@ class ImageFeed:
                 "last_error": self._last_error,
                 "age": None if self._last_sent is None else time.monotonic() - self._last_sent,
             }
-

@@ -122,8 +122,10 @@ class DisparityMatcher:
         self._band_bm: list[cv2.StereoBM] = []
         self._pool: ThreadPoolExecutor | None = None
         if self._bands > 1:
-            self._band_bm = [self._make_bm(config.block_size, config.num_disparities, config.min_disparity,
-                                           speckle=False) for _ in range(self._bands)]
+            self._band_bm = [
+                self._make_bm(config.block_size, config.num_disparities, config.min_disparity, speckle=False)
+                for _ in range(self._bands)
+            ]
         self._sgbm: cv2.StereoSGBM | None = None
         if self.mode == "sgbm":
             bs = config.sgbm_block_size
@@ -207,13 +209,14 @@ class DisparityMatcher:
             return bm.compute(*rectifier.rectify_rows(left, right, first, end))  # type: ignore[no-any-return]
 
         # a small image gets fewer bands than configured, so some band matchers stay unused
-        futures = [pool.submit(band, bm, lo, hi)
-                   for bm, (lo, hi, _, _) in zip(self._band_bm[1:], bands[1:], strict=False)]
+        futures = [
+            pool.submit(band, bm, lo, hi) for bm, (lo, hi, _, _) in zip(self._band_bm[1:], bands[1:], strict=False)
+        ]
         lo0, hi0, a0, b0 = bands[0]
         out = np.empty(left.shape, np.int16)
-        out[a0:b0] = band(self._band_bm[0], lo0, hi0)[a0 - lo0:b0 - lo0]
+        out[a0:b0] = band(self._band_bm[0], lo0, hi0)[a0 - lo0 : b0 - lo0]
         for future, (lo, _, a, b) in zip(futures, bands[1:], strict=True):
-            out[a:b] = future.result()[a - lo:b - lo]
+            out[a:b] = future.result()[a - lo : b - lo]
         c = self.config
         if c.speckle_window_size > 0:  # as StereoBM does it inside compute(), on the whole map
             cv2.filterSpeckles(out, self.invalid_value, c.speckle_window_size, c.speckle_range * DISPARITY_SCALE)

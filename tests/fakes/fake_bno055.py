@@ -47,8 +47,12 @@ class Chip:
     def mode(self) -> int:
         return self.registers[0x3D] & 0x0F
 
-    def set_motion(self, quaternion: tuple[float, float, float, float], gyro_rad_s: tuple[float, float, float],
-                   accel_m_s2: tuple[float, float, float]) -> None:
+    def set_motion(
+        self,
+        quaternion: tuple[float, float, float, float],
+        gyro_rad_s: tuple[float, float, float],
+        accel_m_s2: tuple[float, float, float],
+    ) -> None:
         unit = self.registers[0x3B]
         acc = [a * 100.0 if not unit & 1 else a / 9.80665 * 1000.0 for a in accel_m_s2]
         gyr = [g * 900.0 if unit & 2 else g * 57.29577951308232 * 16.0 for g in gyro_rad_s]

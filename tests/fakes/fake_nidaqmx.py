@@ -98,8 +98,12 @@ class _AOChannels:
         self._task = task
 
     def add_ao_voltage_chan(
-        self, physical_channel: str, name_to_assign_to_channel: str = "", min_val: float = -10.0,
-        max_val: float = 10.0, **_: Any,
+        self,
+        physical_channel: str,
+        name_to_assign_to_channel: str = "",
+        min_val: float = -10.0,
+        max_val: float = 10.0,
+        **_: Any,
     ) -> Channel:
         self._task._check_open()
         _check_device(self._task, physical_channel)
@@ -114,9 +118,13 @@ class _AIChannels:
         self._task = task
 
     def add_ai_voltage_chan(
-        self, physical_channel: str, name_to_assign_to_channel: str = "",
-        terminal_config: TerminalConfiguration = TerminalConfiguration.DEFAULT, min_val: float = -5.0,
-        max_val: float = 5.0, **_: Any,
+        self,
+        physical_channel: str,
+        name_to_assign_to_channel: str = "",
+        terminal_config: TerminalConfiguration = TerminalConfiguration.DEFAULT,
+        min_val: float = -5.0,
+        max_val: float = 5.0,
+        **_: Any,
     ) -> None:
         self._task._check_open()
         _check_device(self._task, physical_channel)
@@ -124,8 +132,15 @@ class _AIChannels:
             raise DaqError(f"invalid terminal configuration {terminal_config!r}", -200077, self._task.name)
         _check_range(self._task, min_val, max_val)
         self._task.ai.append(physical_channel)
-        RIG.channels.append({"physical": physical_channel, "kind": "ai", "terminal": terminal_config,
-                             "min_val": min_val, "max_val": max_val})
+        RIG.channels.append(
+            {
+                "physical": physical_channel,
+                "kind": "ai",
+                "terminal": terminal_config,
+                "min_val": min_val,
+                "max_val": max_val,
+            }
+        )
 
 
 class _DIChannels:
@@ -171,8 +186,12 @@ class FakeTask:
         self._check_open()
         values = [float(data)] if not isinstance(data, list | tuple) else [float(v) for v in data]
         if len(self.channels) > 1 and len(values) != len(self.channels):
-            raise DaqError("Write cannot be performed, because the number of channels in the data does not "
-                           "match the number of channels in the task.", -200524, self.name)
+            raise DaqError(
+                "Write cannot be performed, because the number of channels in the data does not "
+                "match the number of channels in the task.",
+                -200524,
+                self.name,
+            )
         if RIG.fail_next_writes > 0:
             RIG.fail_next_writes -= 1
             raise DaqError("Onboard device memory underflow (fake).", -200621, self.name)
