@@ -19,9 +19,14 @@ START = 150.0
 def test_the_demo_in_a_terminal_shows_the_robot_and_its_safety_state_and_says_when_it_is_too_small() -> None:
     argv = [sys.executable, "-m", "tetra", "demo", "--no-camera"]
     with PtyTerminal(argv, 120, 40, env={"MUJOCO_GL": "egl"}) as term:
-        text = term.wait_for("ONLINE", "e-stop off", "control this console", "connected", timeout=START)
+        term.wait_for("ONLINE", "e-stop off", "control this console", "connected", "q quit", timeout=START)
+        # the emulator may hold a frame half painted (the bottom row still blank): give the frame time to complete
+        end = time.monotonic() + 30
+        while "q quit" not in term.text().split("\n")[-1] and time.monotonic() < end:
+            term.pump(0.1)
+        text = term.text()
         assert "gait " in text and "top limb" in text  # the robot panel grew to its whole height
-        assert "q quit" in text.split("\n")[-1]
+        assert "q quit" in text.split("\n")[-1], text  # the key hints on the bottom row, not pushed off
         term.send("e")
         text = term.wait_for("E-STOP LATCHED by", "watchdog", timeout=60)
         term.send("r")
