@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import os
 import shutil
 import subprocess
 import threading
@@ -151,6 +152,8 @@ def test_access_control_lets_operator_command_and_denies_viewer(tmp_path: Path) 
 @pytest.fixture(scope="module")
 def dev_certs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     if shutil.which("openssl") is None:
+        if os.environ.get("CI") == "true":  # .ci/run installs it: a skip there would count a test never run
+            pytest.fail("openssl is not installed: cannot make development certificates", pytrace=False)
         pytest.skip("openssl is not installed: cannot make development certificates")
     script = ROOT / "deploy" / "tls" / "make-dev-certs.sh"
     good = tmp_path_factory.mktemp("ca-good")
